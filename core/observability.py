@@ -1,0 +1,118 @@
+"""Observability indices of a stacked error-propagation matrix (CONVENTIONS.md), and the
+Cramér–Rao prediction of post-calibration accuracy.
+
+``O1`` is the seed's equation (16) (Borm & Menq): ``(σ_1 ··· σ_L)^(1/L) / √M`` with M the number
+of poses. For a fixed M, ranking by O1 is ranking by ``logdet = ln det(EᵀE)``, and scaling the
+columns (``scale``) shifts both by a constant, so O1/D-optimal selection is scale-free; O2–O5
+depend on the units and on the scaling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Indices:
+    """The indices of CONVENTIONS.md; ``singular_values`` descending (shape (L,))."""
+
+    O1: float
+    O2: float
+    O3: float
+    O4: float
+    O5: float
+    logdet: float
+    singular_values: np.ndarray
+    n_poses: int
+
+    def as_dict(self) -> dict[str, float]:
+        """``{"O1", "O2", "O3", "O4", "O5", "logdet"}``."""
+        return {k: getattr(self, k) for k in ("O1", "O2", "O3", "O4", "O5", "logdet")}
+
+
+def index_o1(singular_values: np.ndarray, n_poses: int) -> float:
+    """The seed's equation (16): ``(σ_1 σ_2 ··· σ_L)^(1/L) / √M``; 0 when any σ is 0."""
+    s = np.asarray(singular_values, dtype=float)
+    if s.size == 0 or n_poses <= 0 or s.min() <= 0:
+        return 0.0
+    return float(np.exp(np.mean(np.log(s))) / math.sqrt(n_poses))
+
+
+def indices_from_singular_values(singular_values: np.ndarray, n_poses: int) -> Indices:
+    """All indices from the singular values (any order) of E over ``n_poses`` poses."""
+    s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
+    if s.size == 0:
+        raise ValueError("singular_values: E has no columns")
+    smin, smax = float(s[-1]), float(s[0])
+    positive = smin > 0
+    return Indices(
+        O1=index_o1(s, n_poses),
+        O2=smin / smax if smax > 0 else 0.0,
+        O3=smin,
+        O4=smin**2 / smax if smax > 0 else 0.0,
+        O5=float(1.0 / np.sum(1.0 / s)) if positive else 0.0,
+        logdet=float(2.0 * np.sum(np.log(s))) if positive else -math.inf,
+        singular_values=s,
+        n_poses=int(n_poses),
+    )
+
+
+def observability_indices(E: np.ndarray, n_poses: int, scale: np.ndarray | None = None) -> Indices:
+    """Indices O1–O5 and logdet of E (m × L) measured over ``n_poses`` poses.
+
+    Parameters
+    ----------
+    E : array, shape (m, L), identified columns only (otherwise every index is 0).
+    n_poses : M, the number of poses behind the rows (O1 divides by √M).
+    scale : optional array (L,): column k is multiplied by ``scale[k]`` first (e.g. the expected
+        size of parameter k's error, mm or rad), which changes O2–O5 but not the O1/D ranking.
+    """
+    E = np.asarray(E, dtype=float)
+    if E.ndim != 2:
+        raise ValueError(f"E: expected a 2-D array, got shape {E.shape}")
+    if scale is not None:
+        scale = np.asarray(scale, dtype=float)
+        if scale.shape != (E.shape[1],) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError(f"scale: expected {E.shape[1]} positive finite numbers")
+        E = E * scale[None, :]
+    s = np.linalg.svd(E, compute_uv=False)
+    if s.size < E.shape[1]:  # fewer rows than columns: the missing σ are 0
+        s = np.concatenate([s, np.zeros(E.shape[1] - s.size)])
+    return indices_from_singular_values(s, n_poses)
+
+
+def logdet(E: np.ndarray) -> float:
+    """``ln det(EᵀE)`` by ``slogdet``; −inf when EᵀE is not positive definite."""
+    sign, value = np.linalg.slogdet(np.asarray(E).T @ np.asarray(E))
+    return float(value) if sign > 0 else -math.inf
+
+
+def d_efficiency(logdet_value: float, upper_bound: float, n_params: int) -> float:
+    """D-efficiency of a selection against an upper bound B on logdet: ``exp((logdet − B)/L)``."""
+    if not math.isfinite(logdet_value):
+        return 0.0
+    return float(math.exp((logdet_value - upper_bound) / n_params))
+
+
+def parameter_covariance(E_w: np.ndarray) -> np.ndarray:
+    """``C = (E_wᵀ E_w)⁻¹`` for whitened E (units: parameter units squared), via SVD."""
+    u, s, vt = np.linalg.svd(np.asarray(E_w, dtype=float), full_matrices=False)
+    if s.size == 0 or s.min() <= s.max() * 1e-13:
+        raise ValueError("E: the parameters are not identifiable from these rows (EᵀE singular)")
+    return (vt.T / s**2) @ vt
+
+
+def predicted_rms_mm(E_w: np.ndarray, J_eval_position: np.ndarray) -> float:
+    """Cramér–Rao prediction of the RMS TCP position error after calibration (mm).
+
+    ``sqrt(mean_j trace(J_j C J_jᵀ))`` with ``C = (E_wᵀE_w)⁻¹`` from the whitened measured rows
+    and J_j the 3 × L position block of evaluation pose j (``J_eval_position`` (P, 3, L)).
+    Note the mean is over poses of the 3-D error, so this is the RMS Euclidean error.
+    """
+    C = parameter_covariance(E_w)
+    J = np.asarray(J_eval_position, dtype=float)
+    per_pose = np.einsum("pil,lk,pik->p", J, C, J)
+    return float(math.sqrt(max(float(np.mean(per_pose)), 0.0)))
