@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Singular values below this fraction of σ_1 count as zero (rank deficiency, not noise).
+RANK_RTOL = 1e-12
+
 
 @dataclass(frozen=True)
 class Indices:
@@ -46,6 +49,8 @@ def indices_from_singular_values(singular_values: np.ndarray, n_poses: int) -> I
     s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if s.size == 0:
         raise ValueError("singular_values: E has no columns")
+    # Rounding-level singular values are zeros: E is rank-deficient, not barely observable.
+    s = np.where(s > RANK_RTOL * s[0], s, 0.0)
     smin, smax = float(s[-1]), float(s[0])
     positive = smin > 0
     return Indices(
@@ -85,9 +90,12 @@ def observability_indices(E: np.ndarray, n_poses: int, scale: np.ndarray | None 
 
 
 def logdet(E: np.ndarray) -> float:
-    """``ln det(EᵀE)`` by ``slogdet``; −inf when EᵀE is not positive definite."""
-    sign, value = np.linalg.slogdet(np.asarray(E).T @ np.asarray(E))
-    return float(value) if sign > 0 else -math.inf
+    """``ln det(EᵀE) = 2 Σ ln σ_i``; −inf when E is rank-deficient (σ_L ≤ 1e-12 σ_1)."""
+    E = np.asarray(E, dtype=float)
+    s = np.linalg.svd(E, compute_uv=False)
+    if s.size < E.shape[1] or s.size == 0 or s[-1] <= RANK_RTOL * s[0]:
+        return -math.inf
+    return float(2.0 * np.sum(np.log(s)))
 
 
 def d_efficiency(logdet_value: float, upper_bound: float, n_params: int) -> float:
