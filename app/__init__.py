@@ -1,0 +1,1 @@
+"""Observa's HTTP service: FastAPI over the :mod:`core` engine (``app.main:app``)."""

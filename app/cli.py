@@ -1,0 +1,72 @@
+"""The ``observa`` command: ``observa serve`` (uvicorn) and ``observa study`` (:mod:`app.study`)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    uvicorn.run(
+        "app.main:app",
+        host=args.host,
+        port=args.port,
+        reload=args.reload,
+        workers=None if args.reload else args.workers,
+        log_level=args.log_level,
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``observa``."""
+    parser = argparse.ArgumentParser(
+        prog="observa",
+        description="Observability-optimal measurement poses and robot calibration.",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    serve = commands.add_parser(
+        "serve",
+        help="serve the HTTP API (configure with OBSERVA_* environment variables)",
+        description="Serve app.main:app with uvicorn. Settings come from OBSERVA_* variables "
+        "(OBSERVA_DATABASE_URL, OBSERVA_API_KEY, ...; see the README).",
+    )
+    serve.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1)")
+    serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    serve.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    serve.add_argument("--reload", action="store_true", help="restart on code changes (dev)")
+    serve.add_argument(
+        "--log-level",
+        default="info",
+        choices=["critical", "error", "warning", "info", "debug", "trace"],
+    )
+    serve.set_defaults(handler=_serve)
+    # The study's own options are parsed by app.study (imported only when asked for).
+    commands.add_parser(
+        "study",
+        help="run the seed paper's study offline (see 'observa study --help')",
+        add_help=False,
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``observa`` console script."""
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if args.command == "study":
+        from app import study
+
+        sub = argparse.ArgumentParser(prog="observa study", description="The seed's study.")
+        study.add_arguments(sub)
+        study_args = sub.parse_args(rest)
+        return int(study.run(study_args))
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    return int(args.handler(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

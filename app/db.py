@@ -1,0 +1,213 @@
+"""The store: robots, selections and calibrations in any SQLAlchemy database (SQLite default).
+
+Rows here are persistence only; the API's pydantic schemas (:mod:`app.schemas`) and the engine's
+dataclasses (:mod:`core`) are separate. Each stored result is the JSON body the API returned,
+with the request that produced it. Every write commits before the call returns.
+"""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import JSON, DateTime, String, create_engine, event, select, text
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+
+class Base(DeclarativeBase):
+    """Declarative base of the store's tables."""
+
+
+class RobotRow(Base):
+    """A stored robot model (the API's ``Robot`` JSON)."""
+
+    __tablename__ = "robots"
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    body: Mapped[dict[str, Any]] = mapped_column(JSON)
+    source: Mapped[str] = mapped_column(String(32), default="user")
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class SelectionRow(Base):
+    """A pose selection: its request and its response body."""
+
+    __tablename__ = "selections"
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class CalibrationRow(Base):
+    """A calibration: its request and its response body."""
+
+    __tablename__ = "calibrations"
+    id: Mapped[str] = mapped_column(String(64), primary_key=True)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)
+    result: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+
+
+class ConflictError(ValueError):
+    """An id is already taken."""
+
+
+def new_id() -> str:
+    """A fresh random id (32 hex digits)."""
+    return uuid.uuid4().hex
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def make_engine(url: str) -> Engine:
+    """A SQLAlchemy engine for ``url``; for a SQLite file, its directory is created."""
+    parsed = make_url(url)
+    kwargs: dict[str, Any] = {"pool_pre_ping": True}
+    if parsed.get_backend_name() == "sqlite":
+        kwargs = {"connect_args": {"check_same_thread": False, "timeout": 30}}
+        if parsed.database and parsed.database != ":memory:":
+            Path(parsed.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(url, **kwargs)
+    if parsed.get_backend_name() == "sqlite":
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
+            cursor = dbapi_connection.cursor()
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA synchronous=NORMAL")
+            cursor.close()
+
+    return engine
+
+
+class Store:
+    """Typed access to the tables; every method opens its own session and commits."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._sessions = sessionmaker(engine, expire_on_commit=False)
+
+    @classmethod
+    def open(cls, url: str) -> Store:
+        """Connect to ``url`` and create missing tables."""
+        engine = make_engine(url)
+        Base.metadata.create_all(engine)
+        return cls(engine)
+
+    def close(self) -> None:
+        """Release the connection pool."""
+        self.engine.dispose()
+
+    def ping(self) -> bool:
+        """True when the database answers ``SELECT 1``."""
+        with self.engine.connect() as connection:
+            return connection.execute(text("SELECT 1")).scalar() == 1
+
+    def _session(self) -> Session:
+        return self._sessions()
+
+    # ------------------------------------------------------------------ robots
+    def put_robot(
+        self, body: dict[str, Any], robot_id: str | None = None, source: str = "user"
+    ) -> str:
+        """Store a robot; raises :class:`ConflictError` if ``robot_id`` is taken."""
+        robot_id = robot_id or new_id()
+        row = RobotRow(
+            id=robot_id,
+            name=str(body.get("name", "")),
+            body=body,
+            source=source,
+            created_at=_now(),
+        )
+        with self._session() as session:
+            session.add(row)
+            try:
+                session.commit()
+            except IntegrityError:
+                session.rollback()
+                raise ConflictError(f"robot id {robot_id!r} already exists") from None
+        return robot_id
+
+    def ensure_robot(self, robot_id: str, body: dict[str, Any], source: str) -> None:
+        """Store ``body`` under ``robot_id`` unless that id exists already."""
+        with self._session() as session:
+            if session.get(RobotRow, robot_id) is not None:
+                return
+        try:
+            self.put_robot(body, robot_id, source)
+        except ConflictError:  # another process stored it meanwhile: same outcome
+            return
+
+    def get_robot(self, robot_id: str) -> dict[str, Any] | None:
+        """``{"id", "source", "created_at", "robot"}`` or None."""
+        with self._session() as session:
+            row = session.get(RobotRow, robot_id)
+            return None if row is None else _robot_out(row)
+
+    def list_robots(self, limit: int = 1000, offset: int = 0) -> list[dict[str, Any]]:
+        """Stored robots, oldest first."""
+        with self._session() as session:
+            rows = session.scalars(
+                select(RobotRow)
+                .order_by(RobotRow.created_at, RobotRow.id)
+                .offset(offset)
+                .limit(limit)
+            )
+            return [_robot_out(r) for r in rows]
+
+    # ------------------------------------------------------------------ results
+    def put_result(
+        self, kind: str, result_id: str, request: dict[str, Any], result: dict[str, Any]
+    ) -> None:
+        """Store a ``"selection"`` or ``"calibration"`` with its request; commits."""
+        table = _RESULT_TABLES[kind]
+        with self._session() as session:
+            session.add(table(id=result_id, request=request, result=result, created_at=_now()))
+            session.commit()
+
+    def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
+        """The stored response body of a selection or calibration, or None."""
+        table = _RESULT_TABLES[kind]
+        with self._session() as session:
+            row = session.get(table, result_id)
+            return None if row is None else dict(row.result)
+
+    def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
+        """``{"id", "created_at"}`` of stored results, newest first."""
+        table = _RESULT_TABLES[kind]
+        with self._session() as session:
+            rows = session.execute(
+                select(table.id, table.created_at)
+                .order_by(table.created_at.desc(), table.id)
+                .offset(offset)
+                .limit(limit)
+            )
+            return [{"id": i, "created_at": _iso(t)} for i, t in rows]
+
+
+_RESULT_TABLES: dict[str, type[SelectionRow] | type[CalibrationRow]] = {
+    "selection": SelectionRow,
+    "calibration": CalibrationRow,
+}
+
+
+def _iso(moment: datetime) -> str:
+    if moment.tzinfo is None:  # SQLite drops the zone; values are stored in UTC
+        moment = moment.replace(tzinfo=UTC)
+    return moment.isoformat()
+
+
+def _robot_out(row: RobotRow) -> dict[str, Any]:
+    return {
+        "id": row.id,
+        "source": row.source,
+        "created_at": _iso(row.created_at),
+        "robot": dict(row.body),
+    }

@@ -1,0 +1,111 @@
+"""The one place where errors become HTTP responses.
+
+* request-shape errors (pydantic) → 422, ``{"detail": [{"loc", "msg", "type"}]}``;
+* core input errors (``ModelError``, ``SelectionError``, ``EstimationError``: all ``ValueError``)
+  and :class:`InputError` → 422 in the same shape, the message naming the field;
+* unknown ids → 404, a taken id → 409, a missing or wrong API key → 401, a body over the
+  limit → 413 (``{"detail": "..."}``);
+* anything else is a bug: 500 with a generic message, logged with its traceback.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from app.db import ConflictError
+
+logger = logging.getLogger("observa")
+
+
+class InputError(ValueError):
+    """Bad input found by the service; ``loc`` is the field path, ``msg`` the sentence."""
+
+    def __init__(self, loc: Sequence[str | int], msg: str) -> None:
+        super().__init__(msg)
+        self.loc = tuple(loc)
+        self.msg = msg
+
+
+class NotFoundError(LookupError):
+    """An id that is not in the store."""
+
+
+@contextmanager
+def at(*loc: str | int) -> Iterator[None]:
+    """Re-raise a core ``ValueError`` inside the block as :class:`InputError` at ``loc``."""
+    try:
+        yield
+    except InputError:
+        raise
+    except ValueError as exc:
+        raise InputError(("body", *loc), str(exc)) from exc
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe copy: non-finite floats become strings, other odd objects their repr."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else str(value)
+    if isinstance(value, str | int | bool) or value is None:
+        return value
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return repr(value)
+
+
+def _detail(loc: Sequence[Any], msg: str, kind: str) -> dict[str, Any]:
+    return {"detail": [{"loc": list(loc), "msg": msg, "type": kind}]}
+
+
+async def _validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+    errors = []
+    for error in exc.errors():
+        item = {
+            "loc": _clean(list(error.get("loc", ()))),
+            "msg": str(error.get("msg", "")),
+            "type": str(error.get("type", "value_error")),
+        }
+        if "ctx" in error:
+            item["ctx"] = _clean(error["ctx"])
+        errors.append(item)
+    return JSONResponse({"detail": errors}, status_code=422)
+
+
+async def _input(_request: Request, exc: InputError) -> JSONResponse:
+    return JSONResponse(_detail(exc.loc, exc.msg, "value_error"), status_code=422)
+
+
+async def _value(_request: Request, exc: ValueError) -> JSONResponse:
+    return JSONResponse(_detail(["body"], str(exc), "value_error"), status_code=422)
+
+
+async def _not_found(_request: Request, exc: NotFoundError) -> JSONResponse:
+    return JSONResponse({"detail": str(exc)}, status_code=404)
+
+
+async def _conflict(_request: Request, exc: ConflictError) -> JSONResponse:
+    return JSONResponse({"detail": str(exc)}, status_code=409)
+
+
+async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+    logger.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
+    return JSONResponse({"detail": "internal error; the service log has the details"}, 500)
+
+
+def install(app: FastAPI) -> None:
+    """Register every handler on ``app``."""
+    app.add_exception_handler(RequestValidationError, _validation)
+    app.add_exception_handler(InputError, _input)
+    app.add_exception_handler(ConflictError, _conflict)
+    app.add_exception_handler(ValueError, _value)
+    app.add_exception_handler(NotFoundError, _not_found)
+    app.add_exception_handler(Exception, _unexpected)

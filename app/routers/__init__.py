@@ -1,0 +1,1 @@
+"""One router per resource; each route converts, calls the engine off the loop, converts back."""

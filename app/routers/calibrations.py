@@ -1,0 +1,342 @@
+"""``/v1/calibrations``: calibrate from measurements (JSON body or CSV upload); stored, readable
+by id, with an HTML report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, File, Form, Path, Query, UploadFile
+from fastapi.responses import HTMLResponse
+
+from app.analysis import observability
+from app.convert import core_noise, finite_or_none, floats, parameter_names
+from app.db import Store, new_id
+from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
+from app.errors import InputError, NotFoundError, at
+from app.runner import EngineRunner, in_thread
+from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
+from app.schemas.common import Noise, RobotRef, StoredList
+from app.settings import Settings
+from core.estimation import calibrate
+from core.measurement_set import MeasurementSet
+from core.measurements import Noise as CoreNoise
+from core.robot import RobotModel
+
+router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
+
+ResultId = Annotated[str, Path(max_length=64, description="A stored calibration's id.")]
+
+
+@dataclass(frozen=True)
+class Job:
+    """A calibration to run: the nominal model, the measurements and the options."""
+
+    nominal: RobotModel
+    nominal_robot_id: str | None
+    measurements: MeasurementSet
+    ids: list[str]
+    validation: MeasurementSet | None
+    parameters: list[str] | None
+    noise: CoreNoise | None
+    robust: str
+    max_iterations: int
+    name: str | None
+
+
+def measurement_set(
+    model: RobotModel, items: list[Measurement], where: str
+) -> tuple[MeasurementSet, list[str]]:
+    """The core MeasurementSet of request measurements, with their ids (default: index)."""
+    for i, item in enumerate(items):
+        if len(item.q) != model.n_joints:
+            raise InputError(
+                ("body", where, i, "q"),
+                f"expected {model.n_joints} joint values (the robot has {model.n_joints} joints),"
+                f" got {len(item.q)}",
+            )
+    ids = [str(i) if m.id is None else m.id for i, m in enumerate(items)]
+    if len(set(ids)) != len(ids):
+        seen: set[str] = set()
+        dup = next(k for k, i in enumerate(ids) if i in seen or seen.add(i))
+        raise InputError(("body", where, dup, "id"), f"measurement id {ids[dup]!r} is used twice")
+    with at():
+        ms = MeasurementSet.from_lists(
+            [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
+        )
+    return ms, ids
+
+
+def _check_count(n: int, settings: Settings, where: str) -> None:
+    if n > settings.max_candidates:
+        raise InputError(
+            ("body", where),
+            f"at most {settings.max_candidates} measurements per request"
+            f" (OBSERVA_MAX_CANDIDATES), got {n}",
+        )
+
+
+def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
+    """Calibrate, then the observability of the measured set for the estimated parameters."""
+    result = calibrate(
+        job.nominal,
+        job.measurements,
+        parameters=job.parameters,
+        noise=job.noise,
+        robust=job.robust,
+        validation=job.validation,
+        max_iterations=job.max_iterations,
+    )
+    analysis, note = None, None
+    try:
+        analysis = observability(
+            result.model,
+            job.measurements.q_deg,
+            job.measurements.kinds,
+            list(result.parameters),
+            job.noise,
+        )
+    except ValueError as exc:  # stated in the result, never hidden
+        note = f"indices of the measured set not computed: {exc}"
+    return result, analysis, note
+
+
+def _opt(value: float | None) -> float | None:
+    return None if value is None else finite_or_none(value)
+
+
+def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> dict[str, Any]:
+    """The response body (without id, created_at, robot_id) of a core ``CalibrationResult``."""
+    robot = result.model.to_dict()
+    if job.name is not None:
+        robot["name"] = job.name
+    kinds = [str(k) for k in job.measurements.kinds]
+    outliers = {int(i) for i in result.outliers}
+    before, after = floats(result.residuals_before), floats(result.residuals_after)
+    o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
+    return {
+        "robot": robot,
+        "nominal": job.nominal.to_dict(),
+        "nominal_robot_id": job.nominal_robot_id,
+        "estimates": [
+            {
+                "name": e.name,
+                "nominal": float(e.nominal),
+                "estimate": float(e.estimate),
+                "std": finite_or_none(e.std),
+            }
+            for e in result.estimates
+        ],
+        "parameters": list(result.parameters),
+        "unidentifiable": list(result.unidentifiable),
+        "dependencies": [
+            {
+                "name": d.name,
+                "combination": list(d.combination),
+                "coefficients": [float(c) for c in d.coefficients],
+            }
+            for d in result.dependencies
+        ],
+        "correlation": floats(result.correlation),
+        "indices": None if analysis is None else analysis["indices"],
+        "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
+        "residuals": [
+            {
+                "id": job.ids[i],
+                "measure": kinds[i],
+                "before_mm": before[i],
+                "after_mm": after[i],
+                "orientation_before_deg": o_before[i],
+                "orientation_after_deg": o_after[i],
+                "outlier": i in outliers,
+            }
+            for i in range(len(job.ids))
+        ],
+        "rms_before_mm": float(result.rms_before_mm),
+        "rms_after_mm": float(result.rms_after_mm),
+        "max_before_mm": float(result.max_before_mm),
+        "max_after_mm": float(result.max_after_mm),
+        "rms_after_inliers_mm": _opt(result.rms_after_inliers_mm),
+        "validation_rms_mm": _opt(result.validation_rms_mm),
+        "validation_rms_before_mm": _opt(result.validation_rms_before_mm),
+        "outliers": [job.ids[i] for i in sorted(outliers)],
+        "n_measurements": len(job.ids),
+        "robust": job.robust,
+        "sigma_scale": _opt(result.sigma_scale),
+        "reduced_chi2": _opt(result.reduced_chi2),
+        "iterations": int(result.iterations),
+        "converged": bool(result.converged),
+        "status": str(result.status),
+        "message": str(result.message),
+        "elapsed_s": float(result.elapsed_s),
+        "warnings": [str(w) for w in result.warnings],
+    }
+
+
+async def run_job(
+    job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
+) -> dict[str, Any]:
+    """Calibrate, store the calibrated robot and the result (committed), return the body."""
+    with at():
+        result, analysis, note = await runner.run("calibration", _compute, job)
+    body = calibration_body(job, result, analysis)
+    if note is not None:
+        body["warnings"].append(note)
+    calibration_id = new_id()
+    robot_id = f"cal-{calibration_id}"
+    await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
+    out = {
+        "id": calibration_id,
+        "created_at": datetime.now(UTC).isoformat(),
+        "robot_id": robot_id,
+        **body,
+    }
+    await in_thread(store.put_result, "calibration", calibration_id, request, out)
+    return out
+
+
+@router.post(
+    "", response_model=CalibrationResponse, status_code=201, summary="Calibrate (JSON body)"
+)
+async def create_calibration(
+    body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
+) -> dict[str, Any]:
+    """Estimate the parameters from measurements; the result and the calibrated robot are
+    stored (committed) before the response returns."""
+    _check_count(len(body.measurements), settings, "measurements")
+    if body.validation is not None:
+        _check_count(len(body.validation), settings, "validation")
+    model = await resolve_robot(body, store)
+    ms, ids = measurement_set(model, body.measurements, "measurements")
+    validation = None
+    if body.validation:
+        validation = measurement_set(model, body.validation, "validation")[0]
+    job = Job(
+        nominal=model,
+        nominal_robot_id=body.robot_id,
+        measurements=ms,
+        ids=ids,
+        validation=validation,
+        parameters=parameter_names(model, body.parameters),
+        noise=core_noise(body.noise),
+        robust=body.robust,
+        max_iterations=body.max_iterations,
+        name=body.name,
+    )
+    request = body.model_dump(mode="json", exclude_none=True)
+    return await run_job(job, request, store, runner)
+
+
+@router.post(
+    "/csv",
+    response_model=CalibrationResponse,
+    status_code=201,
+    summary="Calibrate (CSV file upload)",
+)
+async def create_calibration_csv(
+    store: StoreDep,
+    runner: RunnerDep,
+    settings: SettingsDep,
+    file: Annotated[
+        UploadFile,
+        File(
+            description="Measurements as CSV (UTF-8): header 'id,measure,q1..qn,x,y,z,rx,ry,rz'"
+            " (see core.measurement_io): degrees and mm, empty cells where a kind has no value."
+        ),
+    ],
+    robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
+    parameters: Annotated[
+        str | None,
+        Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
+    ] = None,
+    robust: Annotated[Robust, Form(description="'none', 'huber' or 'cauchy'.")] = "none",
+    noise_position_mm: Annotated[
+        float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
+    ] = None,
+    noise_orientation_deg: Annotated[
+        float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
+    ] = None,
+    max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+) -> dict[str, Any]:
+    """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
+    from core.measurement_io import read_measurements_csv
+
+    model = await resolve_robot(RobotRef(robot_id=robot_id), store)
+    raw = await file.read()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(("body", "file"), "the CSV file is not UTF-8 text") from None
+    with at("file"):
+        parsed = read_measurements_csv(text, n_joints=model.n_joints)
+    ms, ids = parsed.measurements, list(parsed.ids)
+    _check_count(len(ids), settings, "file")
+    names = None
+    if parameters is not None and parameters.strip():
+        names = [p.strip() for p in parameters.split(",") if p.strip()]
+    noise = None
+    if noise_position_mm is not None or noise_orientation_deg is not None:
+        noise = Noise(
+            position_mm=noise_position_mm or 1.0, orientation_deg=noise_orientation_deg or 1.0
+        )
+    job = Job(
+        nominal=model,
+        nominal_robot_id=robot_id,
+        measurements=ms,
+        ids=ids,
+        validation=None,
+        parameters=parameter_names(model, names),
+        noise=core_noise(noise),
+        robust=robust,
+        max_iterations=max_iterations,
+        name=None,
+    )
+    request = {
+        "robot_id": robot_id,
+        "file": file.filename or "upload.csv",
+        "csv": text,
+        "parameters": names,
+        "robust": robust,
+        "noise": None if noise is None else noise.model_dump(),
+        "max_iterations": max_iterations,
+    }
+    return await run_job(job, request, store, runner)
+
+
+@router.get("", response_model=StoredList, summary="List stored calibrations")
+async def list_calibrations(
+    store: StoreDep,
+    limit: Annotated[int, Query(ge=1, le=1000, description="Most ids returned.")] = 100,
+    offset: Annotated[int, Query(ge=0, le=10**9, description="Ids skipped first.")] = 0,
+) -> dict[str, Any]:
+    """Ids of stored calibrations, newest first."""
+    return {"items": await in_thread(store.list_results, "calibration", limit, offset)}
+
+
+async def _stored(store: Store, calibration_id: str) -> dict[str, Any]:
+    result = await in_thread(store.get_result, "calibration", calibration_id)
+    if result is None:
+        raise NotFoundError(f"no stored calibration with id {calibration_id!r}")
+    return result
+
+
+@router.get("/{calibration_id}", response_model=CalibrationResponse, summary="Read a calibration")
+async def get_calibration(calibration_id: ResultId, store: StoreDep) -> dict[str, Any]:
+    """The stored calibration exactly as it was returned, or 404."""
+    return await _stored(store, calibration_id)
+
+
+@router.get(
+    "/{calibration_id}/report",
+    response_class=HTMLResponse,
+    summary="HTML report of a calibration",
+    responses={200: {"content": {"text/html": {}}, "description": "A self-contained page."}},
+)
+async def calibration_report(calibration_id: ResultId, store: StoreDep) -> HTMLResponse:
+    """A page a person reads: estimates, residuals before/after, indices (app.report)."""
+    from app.report import render_calibration_report
+
+    stored = await _stored(store, calibration_id)
+    html = await in_thread(render_calibration_report, stored)
+    return HTMLResponse(html)

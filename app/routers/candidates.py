@@ -1,0 +1,51 @@
+"""``/v1/candidates``: candidate poses within the joint limits (and a TCP box)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
+from app.errors import InputError, at
+from app.schemas.candidates import CandidatesRequest, CandidatesResponse
+
+router = APIRouter(prefix="/v1/candidates", tags=["candidates"])
+
+
+@router.post("", response_model=CandidatesResponse, summary="Generate candidate poses")
+async def generate(
+    body: CandidatesRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
+) -> dict:
+    """Joint readings uniform within the joint limits; with ``box``, only poses whose TCP is
+    inside it (fewer than ``count`` when the box rejects too many: see ``warnings``)."""
+    from core.candidates import generate_candidates
+
+    if body.count > settings.max_candidates:
+        raise InputError(
+            ("body", "count"),
+            f"at most {settings.max_candidates} candidates per request (OBSERVA_MAX_CANDIDATES),"
+            f" got {body.count}",
+        )
+    model = await resolve_robot(body, store)
+    box_min = None if body.box is None else body.box.min
+    box_max = None if body.box is None else body.box.max
+    with at():
+        result = await runner.run(
+            "candidates",
+            generate_candidates,
+            model,
+            body.count,
+            kinds=body.measure,
+            seed=body.seed,
+            box_min_mm=box_min,
+            box_max_mm=box_max,
+        )
+    kinds = [str(k) for k in result.kinds]
+    return {
+        "candidates": [
+            {"id": f"c{i}", "q": q, "measure": k}
+            for i, (q, k) in enumerate(zip(result.q_deg.tolist(), kinds, strict=True))
+        ],
+        "requested": int(result.requested),
+        "generated": int(result.generated),
+        "warnings": list(result.warnings),
+    }

@@ -1,0 +1,79 @@
+"""``/v1/compensation``: joint commands corrected with a calibrated model."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter
+
+from app.convert import finite_or_none
+from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
+from app.errors import InputError, at
+from app.schemas.common import RobotRef
+from app.schemas.compensation import CompensationRequest, CompensationResponse
+
+router = APIRouter(prefix="/v1/compensation", tags=["compensation"])
+
+
+@router.post("", response_model=CompensationResponse, summary="Corrected joint commands")
+async def compensate_targets(
+    body: CompensationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
+) -> dict[str, Any]:
+    """Commands that bring the calibrated robot's TCP to the targets (or to where the nominal
+    model would put it for the nominal commands ``q``)."""
+    from core.compensation import compensate
+
+    n_targets = len(body.targets) if body.targets is not None else len(body.q or [])
+    if n_targets > settings.max_candidates:
+        raise InputError(
+            ("body", "targets" if body.targets is not None else "q"),
+            f"at most {settings.max_candidates} targets per request, got {n_targets}",
+        )
+    if n_targets == 0:
+        raise InputError(("body",), "no targets given")
+    model = await resolve_robot(body, store)
+    nominal = None
+    if body.nominal is not None or body.nominal_robot_id is not None:
+        nominal = await resolve_robot(
+            RobotRef(robot=body.nominal, robot_id=body.nominal_robot_id), store
+        )
+        if nominal.n_joints != model.n_joints:
+            raise InputError(
+                ("body", "nominal"),
+                f"the nominal model has {nominal.n_joints} joints, the calibrated {model.n_joints}",
+            )
+    targets = q_nominal = None
+    if body.targets is not None:
+        keys = ("x", "y", "z", "rx", "ry", "rz") if body.match == "pose" else ("x", "y", "z")
+        targets = np.array([[getattr(t, k) for k in keys] for t in body.targets], dtype=float)
+    else:
+        for i, row in enumerate(body.q or []):
+            if len(row) != model.n_joints:
+                raise InputError(
+                    ("body", "q", i),
+                    f"expected {model.n_joints} joint values (the robot has {model.n_joints}"
+                    f" joints), got {len(row)}",
+                )
+        q_nominal = np.array(body.q, dtype=float)
+    with at():
+        result = await runner.run(
+            "compensation",
+            compensate,
+            model,
+            targets_frames=targets,
+            q_nominal_deg=q_nominal,
+            nominal=nominal,
+            tolerance_mm=body.tolerance_mm,
+            max_iterations=body.max_iterations,
+        )
+    residual = [finite_or_none(v) for v in np.asarray(result.residual_mm, dtype=float)]
+    return {
+        "q": np.asarray(result.q_deg, dtype=float).tolist(),
+        "residual_mm": [r if r is not None else float("nan") for r in residual],
+        "reachable": [bool(v) for v in np.asarray(result.reachable)],
+        "within_limits": [bool(v) for v in np.asarray(result.within_limits)],
+        "iterations": int(np.max(result.iterations)) if np.size(result.iterations) else 0,
+        "elapsed_s": float(result.elapsed_s),
+        "warnings": [str(w) for w in result.warnings],
+    }

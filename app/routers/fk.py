@@ -1,0 +1,39 @@
+"""``/v1/fk``: forward kinematics."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
+from app.errors import InputError, at
+from app.schemas.common import Frame
+from app.schemas.fk import FKRequest, FKResponse
+from core.kinematics import tcp_frames
+
+router = APIRouter(prefix="/v1/fk", tags=["kinematics"])
+
+
+@router.post("", response_model=FKResponse, summary="TCP frames for joint readings")
+async def forward(
+    body: FKRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
+) -> FKResponse:
+    """``T(q) = Base · A_1 ··· A_n · Tool`` per pose; frames in mm and degrees."""
+    if len(body.q) > settings.max_candidates:
+        raise InputError(
+            ("body", "q"), f"at most {settings.max_candidates} poses per request, got {len(body.q)}"
+        )
+    model = await resolve_robot(body, store)
+    with at("q"):
+        q = model.check_q(body.q) if all(len(r) == model.n_joints for r in body.q) else None
+    if q is None:
+        bad = next(i for i, r in enumerate(body.q) if len(r) != model.n_joints)
+        raise InputError(
+            ("body", "q", bad),
+            f"expected {model.n_joints} joint values (the robot has {model.n_joints} joints),"
+            f" got {len(body.q[bad])}",
+        )
+    frames = await runner.run("fk", tcp_frames, model, q)
+    keys = ("x", "y", "z", "rx", "ry", "rz")
+    return FKResponse(
+        frames=[Frame(**dict(zip(keys, row, strict=True))) for row in frames.tolist()]
+    )

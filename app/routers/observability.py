@@ -1,0 +1,31 @@
+"""``/v1/observability``: indices and identifiable set of a pose set."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.analysis import observability
+from app.convert import core_noise, parameter_names, pose_arrays
+from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
+from app.errors import InputError, at
+from app.schemas.observability import ObservabilityRequest, ObservabilityResponse
+
+router = APIRouter(prefix="/v1/observability", tags=["observability"])
+
+
+@router.post("", response_model=ObservabilityResponse, summary="Observability of a pose set")
+async def evaluate(
+    body: ObservabilityRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
+) -> dict:
+    """O1–O5, logdet, the identifiable parameters, and (with noise) the predicted RMS."""
+    if len(body.poses) > settings.max_candidates:
+        raise InputError(
+            ("body", "poses"),
+            f"at most {settings.max_candidates} poses per request, got {len(body.poses)}",
+        )
+    model = await resolve_robot(body, store)
+    _ids, q, kinds = pose_arrays(model, body.poses, "poses")
+    names = parameter_names(model, body.parameters)
+    noise = core_noise(body.noise)
+    with at("poses"):
+        return await runner.run("observability", observability, model, q, kinds, names, noise)

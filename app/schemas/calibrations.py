@@ -1,0 +1,158 @@
+"""``/v1/calibrations``: estimate the geometric parameters from measurements."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from app.schemas.common import (
+    Identifier,
+    Indices,
+    Measure,
+    Noise,
+    Number,
+    Parameters,
+    Robot,
+    RobotRef,
+    Strict,
+    with_example,
+)
+from app.schemas.observability import Dependency
+
+Robust = Literal["none", "huber", "cauchy"]
+
+
+@lru_cache(maxsize=1)
+def _example() -> dict[str, Any]:
+    """Forty simulated jig readings (x, y, z cycled) of the seed's 'real' robot, noise-free."""
+    import numpy as np
+
+    from core.kinematics import tcp_positions
+    from core.robot import load_example
+
+    real = load_example("seed", "real")
+    rng = np.random.default_rng(7)
+    limits = real.joint_limits_deg()
+    q = np.round(rng.uniform(limits[:, 0], limits[:, 1], size=(40, real.n_joints)), 2)
+    p = tcp_positions(real, q)
+    measurements = []
+    for i in range(q.shape[0]):
+        axis = i % 3
+        measurements.append(
+            {
+                "id": f"m{i}",
+                "q": q[i].tolist(),
+                "measure": "xyz"[axis],
+                "value": round(float(p[i, axis]), 4),
+            }
+        )
+    return {
+        "robot_id": "seed",
+        "measurements": measurements,
+        "robust": "none",
+        "noise": {"position_mm": 0.02, "orientation_deg": 0.01},
+    }
+
+
+class Measurement(Strict):
+    """One measurement: joint readings, what was measured, and the measured value."""
+
+    id: Identifier | None = Field(None, description="Measurement id (default: its index).")
+    q: list[Number] = Field(min_length=1, max_length=32, description="Joint readings, degrees.")
+    measure: Measure = Field(
+        "position", description="'pose', 'position', or one TCP coordinate 'x' | 'y' | 'z'."
+    )
+    value: Number | list[Number] = Field(
+        description="Measured TCP value in the base frame: a number (mm) for x/y/z; [x, y, z] mm"
+        " for 'position'; [x, y, z mm, rx, ry, rz degrees] for 'pose'.",
+    )
+
+
+class CalibrationRequest(RobotRef):
+    """The nominal robot and the measurements taken at known joint readings."""
+
+    model_config = with_example(_example)
+
+    measurements: list[Measurement] = Field(min_length=1, description="The measurements.")
+    parameters: Parameters
+    robust: Robust = Field(
+        "none", description="Loss: 'none' (least squares), 'huber' or 'cauchy' (outliers)."
+    )
+    noise: Noise | None = Field(
+        None, description="Measurement noise σ (mm, degrees): row weights and known σ."
+    )
+    validation: list[Measurement] | None = Field(
+        None, description="Held-out measurements; gives 'validation_rms_mm'."
+    )
+    max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
+    name: str | None = Field(
+        None, max_length=200, description="Name of the calibrated model (default: nominal's)."
+    )
+
+
+class Estimate(BaseModel):
+    """One estimated parameter (mm, or degrees for angles)."""
+
+    name: str = Field(description="Parameter name, e.g. 'j2.a'.")
+    nominal: float = Field(description="Nominal value, mm or degrees.")
+    estimate: float = Field(description="Estimated value, mm or degrees.")
+    std: float | None = Field(description="Standard error, mm or degrees (null if undefined).")
+
+
+class Residual(BaseModel):
+    """Per measurement: position residual norms before and after, mm."""
+
+    id: str = Field(description="Measurement id.")
+    measure: str = Field(description="Its kind.")
+    before_mm: float | None = Field(description="|model − measured| with the nominal model, mm.")
+    after_mm: float | None = Field(description="The same with the calibrated model, mm.")
+    orientation_before_deg: float | None = Field(
+        None, description="Orientation error angle with the nominal model, degrees ('pose')."
+    )
+    orientation_after_deg: float | None = Field(
+        None, description="The same with the calibrated model, degrees ('pose')."
+    )
+    outlier: bool = Field(False, description="Flagged as an outlier by the robust loss.")
+
+
+class CalibrationResponse(BaseModel):
+    """The calibrated model and how it was reached; stored, read back by id."""
+
+    id: str = Field(description="Id of the stored calibration (GET /v1/calibrations/{id}).")
+    created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
+    robot: Robot = Field(description="The calibrated model (same shape as the input robot).")
+    robot_id: str = Field(description="Id under which the calibrated model is stored.")
+    nominal: Robot = Field(description="The nominal model that was calibrated.")
+    nominal_robot_id: str | None = Field(description="Its id, when given by robot_id.")
+    estimates: list[Estimate] = Field(description="Estimated parameters, in column order.")
+    parameters: list[str] = Field(description="Estimated parameter names.")
+    unidentifiable: list[str] = Field(description="Parameters not identifiable (kept nominal).")
+    dependencies: list[Dependency] = Field(description="How each unidentifiable one depends.")
+    correlation: list[list[float | None]] = Field(description="Correlation of the estimates.")
+    indices: Indices | None = Field(
+        description="Observability indices of the measured set for the estimated parameters."
+    )
+    predicted_rms_mm: float | None = Field(
+        description="Cramér–Rao RMS TCP error over the measured poses, mm (when noise given)."
+    )
+    residuals: list[Residual] = Field(description="Per-measurement residuals, request order.")
+    rms_before_mm: float = Field(description="RMS position residual with the nominal model, mm.")
+    rms_after_mm: float = Field(description="RMS position residual with the calibrated model, mm.")
+    max_before_mm: float = Field(description="Largest residual with the nominal model, mm.")
+    max_after_mm: float = Field(description="Largest residual with the calibrated model, mm.")
+    rms_after_inliers_mm: float | None = Field(description="RMS after, outliers left out, mm.")
+    validation_rms_mm: float | None = Field(description="RMS on 'validation', calibrated, mm.")
+    validation_rms_before_mm: float | None = Field(description="RMS on 'validation', nominal, mm.")
+    outliers: list[str] = Field(description="Ids of measurements flagged as outliers.")
+    n_measurements: int = Field(description="Measurements used.")
+    robust: str = Field(description="The loss used.")
+    sigma_scale: float | None = Field(description="Noise scale s of the statistics.")
+    reduced_chi2: float | None = Field(description="Σ r_w²/(m − L) (≈ 1 when σ and model fit).")
+    iterations: int = Field(description="Jacobian evaluations over all fits.")
+    converged: bool = Field(description="Every fit met its tolerance.")
+    status: str = Field(description="'converged' or 'max_iterations'.")
+    message: str = Field(description="What happened, in words.")
+    elapsed_s: float = Field(description="Engine time, seconds.")
+    warnings: list[str] = Field(description="Anything the client should know.")

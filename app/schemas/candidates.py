@@ -1,0 +1,60 @@
+"""``/v1/candidates``: random candidate poses within the joint limits (and a TCP box)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, Field, model_validator
+
+from app.schemas.common import Number, Pose, RobotRef, Strict, with_example
+
+
+def _example() -> dict[str, Any]:
+    return {
+        "robot_id": "seed",
+        "count": 200,
+        "measure": "xyz",
+        "seed": 1,
+        "box": {"min": [-800.0, -800.0, -200.0], "max": [800.0, 800.0, 1200.0]},
+    }
+
+
+class Box(Strict):
+    """An axis-aligned box for the TCP position, base frame, mm."""
+
+    min: list[Number] = Field(min_length=3, max_length=3, description="Lower corner x, y, z, mm.")
+    max: list[Number] = Field(min_length=3, max_length=3, description="Upper corner x, y, z, mm.")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        for axis, lo, hi in zip("xyz", self.min, self.max, strict=True):
+            if lo > hi:
+                raise ValueError(f"box: min {axis} ({lo} mm) is greater than max {axis} ({hi} mm)")
+        return self
+
+
+class CandidatesRequest(RobotRef):
+    """How many candidate poses to draw, and what each will measure."""
+
+    model_config = with_example(_example)
+
+    count: int = Field(ge=1, description="Number of candidate poses wanted.")
+    measure: str = Field(
+        "position",
+        pattern=r"^(pose|position|x|y|z|[xyz]{2,12})$",
+        description="Measurement kind of every candidate ('pose', 'position', 'x', 'y', 'z'), or"
+        " single coordinates cycled over the candidates, e.g. 'xyz' (x, y, z, x, ...: the jig).",
+    )
+    seed: int | None = Field(
+        None, ge=0, le=2**63 - 1, description="Random seed (same seed, same candidates)."
+    )
+    box: Box | None = Field(None, description="Keep only poses whose TCP is inside this box (mm).")
+
+
+class CandidatesResponse(BaseModel):
+    """Candidate poses (ids 'c0', 'c1', ...) uniform within the joint limits."""
+
+    candidates: list[Pose] = Field(description="The candidate poses (degrees).")
+    requested: int = Field(description="Poses asked for.")
+    generated: int = Field(description="Poses returned (fewer when the box rejects too many).")
+    warnings: list[str] = Field(description="Anything the client should know.")

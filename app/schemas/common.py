@@ -1,0 +1,167 @@
+"""Shapes shared by every resource (API.md): Frame, Joint, Robot, Pose, Noise, Indices."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Measure = Literal["pose", "position", "x", "y", "z"]
+Criterion = Literal["D", "E", "A"]
+
+#: A finite number (NaN and ±∞ are refused with a 422 naming the field).
+#: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.
+Number = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+Identifier = Annotated[
+    str,
+    Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$"),
+]
+ParameterName = Annotated[str, Field(min_length=1, max_length=32, examples=["j2.a"])]
+
+
+class Strict(BaseModel):
+    """Base of request shapes: unknown fields and non-finite numbers are refused."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def with_example(build: Callable[[], dict[str, Any]]) -> ConfigDict:
+    """Model config whose JSON schema carries ``build()`` as its example (built lazily)."""
+
+    def extra(schema: dict[str, Any], _cls: type) -> None:
+        schema["examples"] = [build()]
+
+    return ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra=extra)
+
+
+@lru_cache(maxsize=1)
+def seed_robot() -> dict[str, Any]:
+    """The seed paper's nominal robot in the API's Robot shape (the worked examples' robot)."""
+    from core.robot import load_example
+
+    return load_example("seed").to_dict()
+
+
+#: Joint readings (degrees) of eight well-spread poses of the seed's robot, for examples.
+EXAMPLE_Q: tuple[tuple[float, ...], ...] = (
+    (0.0, 10.0, 20.0, 0.0, 30.0, 0.0),
+    (45.0, -20.0, 35.0, 60.0, -40.0, 90.0),
+    (-60.0, 30.0, -25.0, -90.0, 50.0, -45.0),
+    (120.0, -45.0, 60.0, 30.0, 70.0, 135.0),
+    (-135.0, 60.0, -70.0, 150.0, -60.0, -120.0),
+    (90.0, 0.0, 90.0, -45.0, 20.0, 10.0),
+    (-30.0, -60.0, 10.0, 120.0, -80.0, 170.0),
+    (160.0, 40.0, -110.0, -150.0, 100.0, -170.0),
+)
+
+
+class Frame(Strict):
+    """A frame ``Trans(x, y, z) · Rz(rz) · Ry(ry) · Rx(rx)`` (CONVENTIONS.md)."""
+
+    x: Number = Field(0.0, description="Translation along x, mm.")
+    y: Number = Field(0.0, description="Translation along y, mm.")
+    z: Number = Field(0.0, description="Translation along z, mm.")
+    rx: Number = Field(0.0, description="Roll about x, degrees (applied first).")
+    ry: Number = Field(0.0, description="Pitch about y, degrees.")
+    rz: Number = Field(0.0, description="Yaw about z, degrees (applied last).")
+
+
+class Joint(Strict):
+    """One revolute joint's link parameters (CONVENTIONS.md link conventions)."""
+
+    theta: Number = Field(0.0, description="Joint angle offset θ, degrees.")
+    d: Number = Field(0.0, description="Link offset d along z, mm.")
+    a: Number = Field(0.0, description="Link length a along x, mm (mdh: Craig's a_{i-1}).")
+    alpha: Number = Field(0.0, description="Link twist α about x, degrees (mdh: α_{i-1}).")
+    beta: Number = Field(0.0, description="Hayati twist β about y, degrees (0 in mdh).")
+    min: Number | None = Field(None, description="Lower joint limit, degrees (default −180).")
+    max: Number | None = Field(None, description="Upper joint limit, degrees (default 180).")
+
+
+class Robot(Strict):
+    """A serial revolute robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool``."""
+
+    model_config = with_example(seed_robot)
+
+    name: str = Field("robot", max_length=200, description="A label for people.")
+    convention: Literal["dh_hayati", "mdh"] = Field(
+        description="Link convention: 'dh_hayati' (DH with Hayati's β) or 'mdh' (Craig's"
+        " modified DH)."
+    )
+    joints: list[Joint] = Field(
+        min_length=1, max_length=32, description="Joints from the base outwards."
+    )
+    base: Frame = Field(default_factory=Frame, description="Base frame in the measurement frame.")
+    tool: Frame = Field(default_factory=Frame, description="TCP frame in the last link frame.")
+
+
+class RobotRef(Strict):
+    """Mixin: a request takes either an inline ``robot`` or the ``robot_id`` of a stored one."""
+
+    robot: Robot | None = Field(None, description="The robot model, inline (mm, degrees).")
+    robot_id: Identifier | None = Field(
+        None, description="Id of a stored robot (e.g. 'seed'), instead of an inline robot."
+    )
+
+    @model_validator(mode="after")
+    def _one_robot(self) -> RobotRef:
+        if (self.robot is None) == (self.robot_id is None):
+            raise ValueError("give exactly one of 'robot' (inline model) or 'robot_id'")
+        return self
+
+
+class Pose(Strict):
+    """A pose to measure at: joint readings and what is measured there."""
+
+    id: Identifier | None = Field(
+        None, description="Pose id (default: its index in the list, as a string)."
+    )
+    q: list[Number] = Field(
+        min_length=1, max_length=32, description="Joint readings, degrees, one per joint."
+    )
+    measure: Measure = Field(
+        "position",
+        description="Measured there: 'pose' (position mm + orientation), 'position' (x, y, z mm),"
+        " or one coordinate 'x' | 'y' | 'z' (mm; the seed's jig).",
+    )
+
+
+class Noise(Strict):
+    """Measurement noise (one standard deviation)."""
+
+    position_mm: Number = Field(1.0, ge=1e-9, le=1e6, description="σ of a position coordinate, mm.")
+    orientation_deg: Number = Field(
+        1.0, ge=1e-9, le=1e6, description="σ of an orientation component, degrees."
+    )
+
+
+Parameters = Annotated[
+    list[ParameterName] | None,
+    Field(
+        None,
+        max_length=400,
+        description="Parameter names to identify (e.g. 'j2.a', 'tool.x'); omitted: every"
+        " geometric parameter minus those the poses cannot identify.",
+    ),
+]
+
+
+class Indices(BaseModel):
+    """Observability indices of the stacked error-propagation matrix (CONVENTIONS.md)."""
+
+    O1: float = Field(description="(σ_1···σ_L)^(1/L)/√M, the seed's eq. 16 (whitened E: 1/unit).")
+    O2: float = Field(description="σ_L/σ_1, inverse condition number (dimensionless).")
+    O3: float = Field(description="σ_L, smallest singular value.")
+    O4: float = Field(description="σ_L²/σ_1, noise amplification index.")
+    O5: float = Field(description="1/Σ(1/σ_i).")
+    logdet: float | None = Field(
+        description="ln det(EᵀE) (D-optimality); null when EᵀE is singular (−∞)."
+    )
+
+
+class StoredList(BaseModel):
+    """Ids of stored results, newest first."""
+
+    items: list[dict[str, str]] = Field(description="{'id', 'created_at' (ISO 8601, UTC)}.")

@@ -1,0 +1,67 @@
+"""``/v1/compensation``: corrected joint commands so the calibrated robot reaches the targets."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field, model_validator
+
+from app.schemas.common import EXAMPLE_Q, Frame, Identifier, Number, Robot, RobotRef, with_example
+
+
+def _example() -> dict[str, Any]:
+    from core.robot import load_example
+
+    return {
+        "robot": {**load_example("seed", "real").to_dict(), "name": "seed calibrated"},
+        "nominal_robot_id": "seed",
+        "q": [list(q) for q in EXAMPLE_Q[:3]],
+    }
+
+
+class CompensationRequest(RobotRef):
+    """The calibrated robot, and targets as frames or as nominal joint commands."""
+
+    model_config = with_example(_example)
+
+    targets: list[Frame] | None = Field(
+        None, description="TCP targets in the base frame (x, y, z mm; rx, ry, rz degrees)."
+    )
+    match: Literal["pose", "position"] = Field(
+        "pose", description="'pose': reach position and orientation; 'position': position only."
+    )
+    q: list[list[Number]] | None = Field(
+        None,
+        description="Nominal joint commands, degrees: the targets are where the nominal model"
+        " puts the TCP for them.",
+    )
+    nominal: Robot | None = Field(
+        None, description="The nominal model (for 'q'), inline; or 'nominal_robot_id'."
+    )
+    nominal_robot_id: Identifier | None = Field(None, description="Id of the stored nominal.")
+    tolerance_mm: float = Field(
+        1e-3, gt=0, le=1e3, allow_inf_nan=False, description="Residual accepted, mm."
+    )
+    max_iterations: int = Field(50, ge=1, le=1000, description="Newton iterations per target.")
+
+    @model_validator(mode="after")
+    def _one_target_kind(self) -> CompensationRequest:
+        if (self.targets is None) == (self.q is None):
+            raise ValueError("give exactly one of 'targets' (frames) or 'q' (nominal commands)")
+        if self.nominal is not None and self.nominal_robot_id is not None:
+            raise ValueError("give at most one of 'nominal' and 'nominal_robot_id'")
+        if self.q is not None and self.nominal is None and self.nominal_robot_id is None:
+            raise ValueError("'q' needs the nominal model: 'nominal' or 'nominal_robot_id'")
+        return self
+
+
+class CompensationResponse(BaseModel):
+    """Corrected commands and how close the calibrated robot gets with them."""
+
+    q: list[list[float]] = Field(description="Corrected joint commands, degrees, per target.")
+    residual_mm: list[float] = Field(description="Remaining TCP position error per target, mm.")
+    reachable: list[bool] = Field(description="Residual within the tolerance.")
+    within_limits: list[bool] = Field(description="Corrected command within the joint limits.")
+    iterations: int = Field(description="Iterations used.")
+    elapsed_s: float = Field(description="Engine time, seconds.")
+    warnings: list[str] = Field(description="Anything the client should know.")

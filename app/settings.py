@@ -1,0 +1,102 @@
+"""Service settings, read from environment variables only (``OBSERVA_*``).
+
+Nothing is read at import: :func:`get_settings` builds the settings on first call and caches
+them; tests build :class:`Settings` directly and hand them to :func:`app.main.create_app`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+
+class SettingsError(ValueError):
+    """An ``OBSERVA_*`` environment variable has a value that cannot be used."""
+
+
+def default_database_url(env: Mapping[str, str]) -> str:
+    """SQLite file ``$XDG_DATA_HOME/observa/observa.db`` (``~/.local/share/observa/observa.db``)."""
+    base = env.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return f"sqlite:///{Path(base) / 'observa' / 'observa.db'}"
+
+
+def _int(env: Mapping[str, str], name: str, default: int, minimum: int = 1) -> int:
+    raw = env.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        value = int(raw)
+    except ValueError:
+        raise SettingsError(f"{name}: expected an integer, got {raw!r}") from None
+    if value < minimum:
+        raise SettingsError(f"{name}: expected an integer >= {minimum}, got {value}")
+    return value
+
+
+def _float(env: Mapping[str, str], name: str, default: float) -> float:
+    raw = env.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        raise SettingsError(f"{name}: expected a number, got {raw!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise SettingsError(f"{name}: expected a positive number, got {raw!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The service's configuration.
+
+    Attributes
+    ----------
+    database_url : SQLAlchemy URL of the store (``OBSERVA_DATABASE_URL``); default a SQLite file
+        under ``$XDG_DATA_HOME/observa/``.
+    api_key : when set (``OBSERVA_API_KEY``), every ``/v1`` call needs it in ``X-API-Key``
+        (or ``Authorization: Bearer <key>``).
+    max_body_bytes : largest accepted request body, bytes (``OBSERVA_MAX_BODY_BYTES``).
+    max_candidates : most poses/candidates/measurements in one request
+        (``OBSERVA_MAX_CANDIDATES``).
+    max_time_limit_s : upper bound and default of a selection's ``time_limit_s``, seconds
+        (``OBSERVA_MAX_TIME_LIMIT_S``).
+    engine_threads : engine calls running at once; more wait (``OBSERVA_ENGINE_THREADS``).
+    cors_origins : origins allowed by CORS, comma-separated (``OBSERVA_CORS_ORIGINS``); empty
+        (the default) sends no CORS headers, so browsers on other origins are refused.
+    """
+
+    database_url: str
+    api_key: str | None = None
+    max_body_bytes: int = 16 * 1024 * 1024
+    max_candidates: int = 20_000
+    max_time_limit_s: float = 120.0
+    engine_threads: int = 2
+    cors_origins: tuple[str, ...] = field(default_factory=tuple)
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None) -> Settings:
+        """Read ``OBSERVA_*`` variables from ``env`` (default: ``os.environ``)."""
+        env = os.environ if env is None else env
+        origins = tuple(
+            o.strip() for o in env.get("OBSERVA_CORS_ORIGINS", "").split(",") if o.strip()
+        )
+        return cls(
+            database_url=env.get("OBSERVA_DATABASE_URL") or default_database_url(env),
+            api_key=env.get("OBSERVA_API_KEY") or None,
+            max_body_bytes=_int(env, "OBSERVA_MAX_BODY_BYTES", cls.max_body_bytes),
+            max_candidates=_int(env, "OBSERVA_MAX_CANDIDATES", cls.max_candidates),
+            max_time_limit_s=_float(env, "OBSERVA_MAX_TIME_LIMIT_S", cls.max_time_limit_s),
+            engine_threads=_int(env, "OBSERVA_ENGINE_THREADS", cls.engine_threads),
+            cors_origins=origins,
+        )
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings of this process, read from the environment once."""
+    return Settings.from_env()
