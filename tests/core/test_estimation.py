@@ -1,0 +1,267 @@
+"""Estimation against simulated ground truth (issue 4 acceptance), plus its contracts."""
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core.estimation import EstimationError, calibrate, measurement_residuals
+from core.frames import transform_from_frame
+from core.jacobian import error_propagation, pose_jacobian
+from core.kinematics import tcp_positions
+from core.measurement_set import MeasurementSet
+from core.measurements import Noise
+from core.observability import predicted_rms_mm
+from core.robot import Frame, load_example
+from core.simulation import simulate, simulate_measurements
+
+NOMINAL = load_example("seed", "nominal")
+REAL = load_example("seed", "real")
+NOISE = Noise(position_mm=0.02, orientation_deg=0.01)
+JIG = np.array(["x", "y", "z"] * 20)
+HAVE_SELECTION = (Path(__file__).resolve().parents[2] / "core" / "selection.py").exists()
+
+
+def _random_q(model, n, seed):
+    lim = model.joint_limits_deg()
+    return np.random.default_rng(seed).uniform(lim[:, 0], lim[:, 1], (n, model.n_joints))
+
+
+def _tcp_rms(model, real, q):
+    """RMS TCP position error: sqrt(mean ||p_model − p_real||²) over the poses q."""
+    d = tcp_positions(model, q) - tcp_positions(real, q)
+    return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+def _cramer_rao(real, measurements, parameters, q_eval, noise=NOISE):
+    """sqrt(mean trace(J C Jᵀ)), C from the whitened E of the measured poses (CONVENTIONS.md)."""
+    e_w = error_propagation(real, measurements.q_deg, measurements.kinds, parameters, noise).E
+    j_eval, _ = pose_jacobian(real, q_eval, parameters, orientation=False)
+    return predicted_rms_mm(e_w, j_eval)
+
+
+def _jig_poses(seed=0):
+    """60 single-coordinate jig poses (x, y, z cycling): chosen by the selection engine from
+    1000 candidates once it is in the tree, random poses before that."""
+    if HAVE_SELECTION:
+        from core.candidates import generate_candidates
+        from core.selection import select_poses
+
+        cands = generate_candidates(NOMINAL, 1000, kinds="xyz", seed=seed)
+        sel = select_poses(NOMINAL, cands.q_deg, cands.kinds, 60, method="exchange", seed=seed)
+        return cands.q_deg[sel.selected], cands.kinds[sel.selected]
+    return _random_q(NOMINAL, 60, seed), JIG
+
+
+@pytest.fixture(scope="module")
+def jig():
+    q, kinds = _jig_poses()
+    ms = simulate_measurements(REAL, q, kinds, NOISE, seed=11)
+    return ms, calibrate(NOMINAL, ms, noise=NOISE)
+
+
+def test_jig_calibration_meets_cramer_rao_and_beats_nominal(jig):
+    ms, res = jig
+    q_eval = _random_q(NOMINAL, 500, seed=99)
+    err = _tcp_rms(res.model, REAL, q_eval)
+    pred = _cramer_rao(REAL, ms, list(res.parameters), q_eval)
+    nominal_err = _tcp_rms(NOMINAL, REAL, q_eval)
+    assert res.converged and res.status == "converged"
+    assert err <= 1.5 * pred, (err, pred)
+    assert err * 20 <= nominal_err, (err, nominal_err)
+    # The identified set: 27 of 42 for single-coordinate data; tool rotations are not among them.
+    assert len(res.parameters) == 27
+    assert {"tool.rx", "tool.ry", "tool.rz", "base.z", "base.rz"} <= set(res.unidentifiable)
+    assert set(res.parameters).isdisjoint(res.unidentifiable)
+    # Residuals at the noise floor after, millimetres before.
+    assert res.residuals_before.shape == res.residuals_after.shape == (60,)
+    assert res.rms_after_mm < 2 * NOISE.position_mm < res.rms_before_mm / 100
+    assert res.max_after_mm >= res.rms_after_mm and res.max_before_mm >= res.rms_before_mm
+    assert 0.4 < res.reduced_chi2 < 2.0
+    assert res.outliers == ()
+
+
+def test_calibrated_model_keeps_the_input_shape(jig):
+    _, res = jig
+    assert res.model.convention == NOMINAL.convention and res.model.name == NOMINAL.name
+    assert [(j.min, j.max) for j in res.model.joints] == [(j.min, j.max) for j in NOMINAL.joints]
+    assert res.model.tool.rx == NOMINAL.tool.rx  # unidentifiable: stays nominal
+    by_name = {e.name: e for e in res.estimates}
+    assert tuple(by_name) == res.parameters
+    # Interface units: an angle in degrees, a length in mm.
+    assert by_name["j2.theta"].nominal == -90.0
+    assert by_name["j2.theta"].estimate == pytest.approx(res.model.joints[1].theta)
+    assert by_name["tool.z"].estimate == pytest.approx(res.model.tool.z)
+
+
+def test_standard_errors_and_correlation_are_the_gauss_markov_ones(jig):
+    ms, res = jig
+    names = list(res.parameters)
+    e_w = error_propagation(res.model, ms.q_deg, ms.kinds, names, NOISE).E
+    cov = np.linalg.inv(e_w.T @ e_w)
+    np.testing.assert_allclose(res.covariance, cov, rtol=1e-6, atol=1e-14)
+    std = np.sqrt(np.diag(cov))
+    shown = np.array([e.std for e in res.estimates])
+    is_angle = np.array(
+        [n.split(".")[1] in ("theta", "alpha", "beta", "rx", "ry", "rz") for n in names]
+    )
+    np.testing.assert_allclose(shown, np.where(is_angle, np.degrees(std), std), rtol=1e-6)
+    np.testing.assert_allclose(np.diag(res.correlation), 1.0)
+    assert np.all(np.abs(res.correlation) <= 1 + 1e-9)
+    np.testing.assert_allclose(res.correlation, res.correlation.T)
+
+
+def test_standard_errors_match_monte_carlo_spread():
+    q = _random_q(NOMINAL, 90, seed=4)
+    kinds = np.array(["x", "y", "z"] * 30)
+    draws = []
+    for k in range(40):
+        ms = simulate_measurements(REAL, q, kinds, NOISE, seed=1000 + k)
+        res = calibrate(NOMINAL, ms, noise=NOISE)
+        draws.append([e.estimate for e in res.estimates])
+    names = res.parameters
+    spread = np.std(np.array(draws), axis=0, ddof=1)
+    predicted = np.array([e.std for e in res.estimates])
+    # 40 draws: the sample std is within ±35 % of the truth with overwhelming probability.
+    ratio = spread / predicted
+    assert np.all((ratio > 0.6) & (ratio < 1.45)), dict(zip(names, ratio, strict=True))
+
+
+def test_sigma_estimated_from_residuals_when_noise_not_given():
+    q = _random_q(NOMINAL, 120, seed=5)
+    ms = simulate_measurements(REAL, q, np.array(["x", "y", "z"] * 40), NOISE, seed=3)
+    res = calibrate(NOMINAL, ms)
+    # Weights Noise() are 1 mm, so the scale s is the noise σ in mm.
+    assert res.sigma_scale == pytest.approx(0.02, rel=0.2)
+    known = calibrate(NOMINAL, ms, noise=NOISE)
+    np.testing.assert_allclose(
+        [e.estimate for e in res.estimates], [e.estimate for e in known.estimates], atol=1e-8
+    )
+    np.testing.assert_allclose(
+        [e.std for e in res.estimates],
+        [e.std * res.sigma_scale / 0.02 for e in known.estimates],
+        rtol=1e-5,
+    )
+
+
+@pytest.mark.parametrize("robust", ["huber", "cauchy"])
+def test_robust_loss_survives_and_flags_gross_errors(robust):
+    q = _random_q(NOMINAL, 60, seed=0)
+    sim = simulate(REAL, q, JIG, NOISE, seed=100, outlier_fraction=0.05, outlier_mm=5.0)
+    q_eval = _random_q(NOMINAL, 500, seed=98)
+    plain = calibrate(NOMINAL, sim.measurements, noise=NOISE)
+    res = calibrate(NOMINAL, sim.measurements, noise=NOISE, robust=robust)
+    pred = _cramer_rao(REAL, sim.measurements, list(res.parameters), q_eval)
+    err = _tcp_rms(res.model, REAL, q_eval)
+    assert err <= 2.0 * pred, (err, pred)
+    assert _tcp_rms(plain.model, REAL, q_eval) > 10 * pred  # the gross errors do matter
+    assert set(np.flatnonzero(sim.gross)) == set(res.outliers)
+    assert any("robust" in w for w in plain.warnings)
+    assert res.rms_after_inliers_mm < 2 * NOISE.position_mm
+
+
+def test_robust_without_noise_estimates_the_scale():
+    q = _random_q(NOMINAL, 60, seed=2)
+    sim = simulate(REAL, q, JIG, NOISE, seed=102, outlier_fraction=0.05, outlier_mm=5.0)
+    res = calibrate(NOMINAL, sim.measurements, robust="cauchy")
+    assert set(np.flatnonzero(sim.gross)) <= set(res.outliers)
+    assert len(res.outliers) <= 4
+    assert res.sigma_scale == pytest.approx(0.02, rel=0.35)
+
+
+def test_unknown_base_frame_from_tracker_positions():
+    # The tracker measures in its own frame: the robot base sits 1.5 m away, turned by 30°.
+    real = replace(REAL, base=Frame(1500.0, -700.0, 300.0, 1.0, -2.0, 30.0))
+    q = _random_q(NOMINAL, 60, seed=7)
+    ms = simulate_measurements(real, q, "position", NOISE, seed=8)
+    res = calibrate(NOMINAL, ms, noise=NOISE)  # nominal base: identity
+    assert {"base.x", "base.y", "base.rx", "base.ry"} <= set(res.parameters)
+    assert {"base.z", "base.rz"} <= set(res.unidentifiable)  # absorbed by j1.d, j1.theta
+    q_eval = _random_q(NOMINAL, 500, seed=97)
+    err = _tcp_rms(res.model, real, q_eval)
+    pred = _cramer_rao(real, ms, list(res.parameters), q_eval)
+    assert err <= 1.5 * pred, (err, pred)
+    # Axis 1 (the base z axis through the base origin) is recovered in the tracker frame; where
+    # along it the base sits, and its turn about it, belong to j1.d and j1.theta.
+    t_real = transform_from_frame(np.array(list(real.base.to_dict().values())))
+    t_est = transform_from_frame(np.array(list(res.model.base.to_dict().values())))
+    angle = np.degrees(np.arccos(np.clip(t_real[:3, 2] @ t_est[:3, 2], -1, 1)))
+    assert angle < 0.01
+    offset = t_est[:3, 3] - t_real[:3, 3]
+    assert np.linalg.norm(offset - (offset @ t_real[:3, 2]) * t_real[:3, 2]) < 0.5
+
+
+def test_identified_set_grows_at_the_estimate_and_is_refitted():
+    # PUMA 560 (mdh): axes 2 and 3 parallel at nominal hide j2.d; the real robot's α between
+    # them is −0.29°, which exposes it once the first fit has moved there.
+    nominal, real = load_example("puma560", "nominal"), load_example("puma560", "real")
+    q = _random_q(nominal, 80, seed=3)
+    ms = simulate_measurements(real, q, "position", NOISE, seed=4)
+    first = error_propagation(nominal, q, "position").E
+    assert np.linalg.matrix_rank(first) == 26
+    res = calibrate(nominal, ms, noise=NOISE)
+    assert "j2.d" in res.parameters and len(res.parameters) == 27
+    assert any("re-fitted" in w for w in res.warnings)
+    q_eval = _random_q(nominal, 500, seed=96)
+    err = _tcp_rms(res.model, real, q_eval)
+    pred = _cramer_rao(real, ms, list(res.parameters), q_eval)
+    assert err <= 1.5 * pred, (err, pred)
+
+
+def test_pose_measurements_identify_tool_orientation():
+    q = _random_q(NOMINAL, 40, seed=6)
+    ms = simulate_measurements(REAL, q, "pose", NOISE, seed=9)
+    res = calibrate(NOMINAL, ms, noise=NOISE)
+    assert {"tool.rx", "tool.ry", "tool.rz"} <= set(res.parameters)
+    assert len(res.parameters) == 30
+    assert res.model.tool.rx == pytest.approx(REAL.tool.rx, abs=0.05)
+    # Orientation residuals: a few noise σ before → noise floor after.
+    assert np.nanmax(res.orientation_before_deg) > 1.0
+    assert np.sqrt(np.nanmean(res.orientation_after_deg**2)) < 3 * NOISE.orientation_deg
+    assert 0.5 < res.reduced_chi2 < 1.6
+
+
+def test_validation_rms_on_held_out_measurements(jig):
+    ms, _ = jig
+    q_val = _random_q(NOMINAL, 30, seed=21)
+    val = simulate_measurements(REAL, q_val, "position", NOISE, seed=22)
+    res = calibrate(NOMINAL, ms, noise=NOISE, validation=val)
+    pos, _ = measurement_residuals(res.model, val)
+    assert res.validation_rms_mm == pytest.approx(np.sqrt(np.mean(pos**2)))
+    assert res.validation_rms_mm < 0.15 < 1.0 < res.validation_rms_before_mm
+    assert calibrate(NOMINAL, ms, noise=NOISE).validation_rms_mm is None
+
+
+def test_explicit_parameters_are_used_and_checked(jig):
+    ms, _ = jig
+    names = ["j2.a", "j3.d", "tool.x", "tool.y", "tool.z"]
+    res = calibrate(NOMINAL, ms, parameters=names, noise=NOISE)
+    assert res.parameters == tuple(names) and len(res.estimates) == 5
+    assert any("held at nominal" in w for w in res.warnings)
+    assert any("residuals are" in w for w in res.warnings)  # 5 parameters cannot explain it all
+    with pytest.raises(EstimationError, match=r"parameters: \['j2.d'\] cannot be identified"):
+        calibrate(NOMINAL, ms, parameters=["j2.d", "j3.d", "tool.x"], noise=NOISE)
+    with pytest.raises(EstimationError, match=r"parameters: unknown parameter name"):
+        calibrate(NOMINAL, ms, parameters=["j9.d"])
+
+
+def test_caller_mistakes_raise_estimation_error():
+    ms = simulate_measurements(REAL, _random_q(NOMINAL, 5, 1), "x")
+    with pytest.raises(EstimationError, match=r"measurements: 5 measurements give 5 rows"):
+        calibrate(NOMINAL, ms, parameters=[f"j{i}.theta" for i in range(1, 7)])
+    with pytest.raises(EstimationError, match="robust"):
+        calibrate(NOMINAL, ms, robust="tukey")
+    with pytest.raises(EstimationError, match="max_iterations"):
+        calibrate(NOMINAL, ms, max_iterations=0)
+    five = MeasurementSet(np.zeros((3, 5)), np.array(["x"] * 3), np.zeros((3, 6)))
+    with pytest.raises(EstimationError, match=r"measurements\.q"):
+        calibrate(NOMINAL, five)
+    assert issubclass(EstimationError, ValueError)
+
+
+def test_iteration_limit_is_a_result_not_an_error(jig):
+    ms, _ = jig
+    res = calibrate(NOMINAL, ms, noise=NOISE, max_iterations=1)
+    assert not res.converged and res.status == "max_iterations"
+    assert res.iterations >= 1 and res.elapsed_s > 0
