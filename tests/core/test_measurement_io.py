@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from core.measurement_io import (
+    MeasurementFileError,
+    format_measurements_csv,
+    parse_measurements_csv,
+    read_measurements_csv,
+    write_measurements_csv,
+)
+from core.measurements import Noise
+from core.robot import load_example
+from core.simulation import simulate_measurements
+
+HEADER = "q1,q2,q3,q4,q5,q6,measure,value1,value2,value3,value4,value5,value6\n"
+
+
+def _mixed():
+    real = load_example("seed", "real")
+    q = np.random.default_rng(0).uniform(-90, 90, (10, 6))
+    kinds = ["x", "y", "z", "position", "pose"] * 2
+    return simulate_measurements(real, q, kinds, Noise(0.02, 0.01), seed=1)
+
+
+def test_round_trip_is_exact(tmp_path):
+    ms = _mixed()
+    path = tmp_path / "m.csv"
+    write_measurements_csv(ms, path)
+    back = read_measurements_csv(path)
+    np.testing.assert_array_equal(back.q_deg, ms.q_deg)
+    np.testing.assert_array_equal(back.kinds, ms.kinds)
+    np.testing.assert_array_equal(back.values, ms.values)  # NaN padding included
+    assert format_measurements_csv(back) == path.read_text()
+
+
+def test_written_header_and_rows_follow_the_documented_columns():
+    text = format_measurements_csv(_mixed())
+    lines = text.splitlines()
+    assert lines[0] + "\n" == HEADER
+    assert lines[1].split(",")[6] == "x" and lines[1].split(",")[8:] == [""] * 5
+    assert lines[4].split(",")[6] == "position" and lines[4].split(",")[10:] == [""] * 3
+
+
+def test_reads_hand_written_files_with_comments_spaces_any_order_and_semicolons():
+    text = (
+        "\ufeff# exported from the jig, 2026-12-13\n"
+        "\n"
+        " measure , Q1,q2 ,value1\n"
+        "x, 10, 20, 512.25\n"
+        "Z, -1.5, 0, 98\n"
+    )
+    ms = parse_measurements_csv(text)
+    np.testing.assert_array_equal(ms.q_deg, [[10, 20], [-1.5, 0]])
+    assert list(ms.kinds) == ["x", "z"]
+    assert ms.value_list(0) == [512.25] and ms.value_list(1) == [98.0]
+    semi = parse_measurements_csv("q1;measure;value1;value2;value3\n5;position;1;2;3\n")
+    assert semi.value_list(0) == [1.0, 2.0, 3.0]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("", "no header"),
+        (HEADER, "line 1: the file has a header but no measurements"),
+        ("q1,q3,measure,value1\n", "line 1: joint column(s) ['q2'] missing"),
+        ("q1,measure,value1,colour\n", "line 1, column 'colour': unknown column"),
+        ("q1,value1\n", "line 1: the header has no 'measure' column"),
+        ("q1,measure,value1,value7\n", "column 'value7': at most six"),
+        ("q1,q1,measure,value1\n", "column 'q1': the column appears twice"),
+        ("q1,measure,value1\n1,x,abc\n", "line 2, column 'value1': expected a number, got 'abc'"),
+        ("q1,measure,value1\n1,x,nan\n", "line 2, column 'value1': expected a finite number"),
+        ("q1,measure,value1\n,x,1\n", "line 2, column 'q1': missing joint reading"),
+        ("q1,measure,value1\n# c\n1,w,1\n", "line 3, column 'measure': unknown measurement kind"),
+        ("q1,measure,value1\n1,position,1\n", "line 2, column 'measure': 'position' needs 3"),
+        (
+            "q1,measure,value1,value2,value3\n1,position,1,2\n",
+            "line 2, column 'value3': missing value",
+        ),
+        ("q1,measure,value1,value2\n1,x,1,2\n", "line 2, column 'value2': 'x' takes 1 value"),
+        ("q1,measure,value1\n1,x,1,5\n", "line 2: 4 fields, but the header has 3"),
+    ],
+)
+def test_errors_name_line_and_column(text, message):
+    with pytest.raises(MeasurementFileError) as info:
+        parse_measurements_csv(text)
+    assert message in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_error_carries_line_and_column_attributes():
+    with pytest.raises(MeasurementFileError) as info:
+        parse_measurements_csv("q1,measure,value1\n1,x,1\n2,x,oops\n")
+    assert info.value.line == 3 and info.value.column == "value1"
