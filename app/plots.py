@@ -1,0 +1,245 @@
+"""Figures of the study and of a calibration report (matplotlib, headless).
+
+Figures are built on ``matplotlib.figure.Figure`` with the Agg canvas, never through pyplot, so
+nothing global is touched, no display is needed and figures are freed when dropped. Every
+function takes plain arrays (mm, degrees) and returns a ``Figure``; ``save_png`` /
+``png_bytes`` / ``png_data_uri`` turn one into a file, bytes or an inline ``data:`` URI.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+#: Default resolution of saved figures (dots per inch): small files, readable on screen.
+DPI = 90
+_RANDOM = "#4c72b0"
+_SELECTED = "#c44e52"
+_LOW = "#dd8452"
+_HIGH = "#55a868"
+
+
+def _figure(width_in: float, height_in: float) -> Figure:
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:
+    """The figure as PNG bytes."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def png_data_uri(fig: Figure, dpi: int = DPI) -> str:
+    """The figure as a ``data:image/png;base64,...`` URI (for a page that needs no network)."""
+    return "data:image/png;base64," + base64.b64encode(png_bytes(fig, dpi)).decode("ascii")
+
+
+def save_png(fig: Figure, path: str | os.PathLike[str], dpi: int = DPI) -> None:
+    """Write the figure to ``path`` as PNG."""
+    with open(path, "wb") as fh:
+        fh.write(png_bytes(fig, dpi))
+
+
+def _fmt_rho(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
+
+
+def figure_o1_vs_rms(
+    sizes: Sequence[int],
+    o1: Sequence[np.ndarray],
+    rms_mm: Sequence[np.ndarray],
+    predicted_rms_mm: Sequence[np.ndarray],
+    selected_o1: Sequence[float],
+    selected_rms_mm: Sequence[float],
+    selected_predicted_rms_mm: Sequence[float],
+    spearman: Sequence[tuple[float | None, float | None]] | None = None,
+    title: str | None = None,
+) -> Figure:
+    """O1 against actual (top row) and predicted (bottom row) RMS, one column per M.
+
+    The seed's Figs. 3–5, with the product's selection for each M marked as a star.
+
+    Parameters
+    ----------
+    sizes : the K subset sizes M.
+    o1, rms_mm, predicted_rms_mm : K arrays, one value per random subset (RMS in mm).
+    selected_o1, selected_rms_mm, selected_predicted_rms_mm : K values for the selected sets.
+    spearman : K pairs (ρ(O1, RMS), ρ(O1, predicted)) shown in the panel titles.
+    """
+    k = len(sizes)
+    fig = _figure(3.6 * k, 6.2)
+    axes = fig.subplots(2, k, squeeze=False, sharex="col")
+    for j, size in enumerate(sizes):
+        x = np.asarray(o1[j], dtype=float)
+        ok = np.isfinite(x) & (x > 0)
+        for row, (ys, sel, label) in enumerate(
+            (
+                (rms_mm[j], selected_rms_mm[j], "actual RMS (mm)"),
+                (predicted_rms_mm[j], selected_predicted_rms_mm[j], "predicted RMS (mm)"),
+            )
+        ):
+            ax = axes[row, j]
+            y = np.asarray(ys, dtype=float)
+            good = ok & np.isfinite(y)
+            ax.scatter(x[good], y[good], s=6, alpha=0.45, color=_RANDOM, lw=0, label="random")
+            ax.scatter(
+                [selected_o1[j]],
+                [sel],
+                marker="*",
+                s=180,
+                color=_SELECTED,
+                edgecolor="black",
+                lw=0.6,
+                zorder=5,
+                label="selected (D-optimal)",
+            )
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(label)
+            if row == 1:
+                ax.set_xlabel("O1")
+            rho = None if spearman is None else spearman[j][row]
+            kind = "actual" if row == 0 else "predicted"
+            ax.set_title(f"M = {size}: ρ(O1, {kind}) = {_fmt_rho(rho)}", fontsize=9)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def figure_residual_histograms(
+    sizes: Sequence[int],
+    low_errors_mm: Sequence[np.ndarray],
+    high_errors_mm: Sequence[np.ndarray],
+    low_o1: Sequence[float],
+    high_o1: Sequence[float],
+    selected_errors_mm: Sequence[np.ndarray] | None = None,
+    selected_o1: Sequence[float] | None = None,
+) -> Figure:
+    """Per-pose position errors after calibration: lowest- vs highest-O1 subset, per M.
+
+    The seed's Figs. 6–7. Each array holds one error per evaluation pose (mm).
+    """
+    k = len(sizes)
+    fig = _figure(3.6 * k, 3.2)
+    axes = fig.subplots(1, k, squeeze=False)[0]
+    for j, size in enumerate(sizes):
+        ax = axes[j]
+        series = [
+            (low_errors_mm[j], _LOW, f"lowest O1 = {low_o1[j]:.3g}"),
+            (high_errors_mm[j], _HIGH, f"highest O1 = {high_o1[j]:.3g}"),
+        ]
+        if selected_errors_mm is not None and selected_o1 is not None:
+            series.append((selected_errors_mm[j], _SELECTED, f"selected O1 = {selected_o1[j]:.3g}"))
+        top = max(float(np.max(s[0])) for s in series)
+        bins = np.linspace(0.0, top * 1.02 if top > 0 else 1.0, 25)
+        for values, color, label in series:
+            v = np.asarray(values, dtype=float)
+            rms = float(np.sqrt(np.mean(v**2)))
+            ax.hist(v, bins=bins, histtype="step", lw=1.6, color=color, label=f"{label}")
+            ax.axvline(rms, color=color, ls="--", lw=1.0)
+        ax.set_title(f"M = {size} (dashed: RMS)", fontsize=9)
+        ax.set_xlabel("|TCP error| after calibration (mm)")
+        if j == 0:
+            ax.set_ylabel("poses")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    return fig
+
+
+def figure_calibration_residuals(
+    before_mm: np.ndarray,
+    after_mm: np.ndarray,
+) -> Figure:
+    """Residual per measurement before and after calibration (left), and after alone (right).
+
+    Parameters
+    ----------
+    before_mm, after_mm : arrays (N,), one residual magnitude per measurement, mm.
+    """
+    before = np.asarray(before_mm, dtype=float)
+    after = np.asarray(after_mm, dtype=float)
+    fig = _figure(9.5, 3.4)
+    ax, ax2 = fig.subplots(1, 2, width_ratios=[2, 1])
+    idx = np.arange(len(before))
+    ax.plot(idx, before, "o", ms=3, color=_LOW, label="before")
+    ax.plot(np.arange(len(after)), after, "o", ms=3, color=_HIGH, label="after")
+    positive = np.concatenate([before[before > 0], after[after > 0]])
+    if positive.size and positive.max() / max(positive.min(), 1e-12) > 50:
+        ax.set_yscale("log")
+    ax.set_xlabel("measurement")
+    ax.set_ylabel("|residual| (mm)")
+    ax.set_title("residual per measurement", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax2.hist(after[np.isfinite(after)], bins=20, color=_HIGH, alpha=0.8)
+    ax2.set_xlabel("|residual| after (mm)")
+    ax2.set_ylabel("measurements")
+    ax2.set_title("after calibration", fontsize=9)
+    ax2.grid(alpha=0.3)
+    return fig
+
+
+def figure_parameter_errors(
+    names: Sequence[str], delta: np.ndarray, std: np.ndarray, angular: np.ndarray
+) -> Figure:
+    """Estimated parameter errors (estimate − nominal) with ±2σ bars; lengths and angles apart.
+
+    Parameters
+    ----------
+    names : the L parameter names.
+    delta : array (L,), estimate − nominal (mm or degrees).
+    std : array (L,), standard errors in the same units (NaN when unknown).
+    angular : array (L,) of bool, True for angles (degrees).
+    """
+    names = list(names)
+    delta = np.asarray(delta, dtype=float)
+    std = np.asarray(std, dtype=float)
+    angular = np.asarray(angular, dtype=bool)
+    groups = [(~angular, "length error (mm)"), (angular, "angle error (deg)")]
+    groups = [(m, lab) for m, lab in groups if m.any()]
+    height = max(2.5, 0.22 * max(int(m.sum()) for m, _ in groups) + 1.0) if groups else 2.5
+    fig = _figure(4.6 * max(len(groups), 1), height)
+    axes = fig.subplots(1, max(len(groups), 1), squeeze=False)[0]
+    for ax, (mask, label) in zip(axes, groups, strict=False):
+        sel = np.flatnonzero(mask)
+        y = np.arange(len(sel))
+        err = np.where(np.isfinite(std[sel]), 2.0 * std[sel], 0.0)
+        ax.barh(y, delta[sel], xerr=err, color=_RANDOM, alpha=0.8, ecolor="black", capsize=2)
+        ax.set_yticks(y, [names[i] for i in sel], fontsize=7)
+        ax.invert_yaxis()
+        ax.axvline(0.0, color="black", lw=0.8)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("estimate − nominal, ±2σ", fontsize=9)
+    return fig
+
+
+def figure_correlation(names: Sequence[str], correlation: np.ndarray) -> Figure:
+    """The correlation matrix of the estimates as a heat map (−1 … 1).
+
+    Parameters
+    ----------
+    names : the L parameter names.
+    correlation : array (L, L), NaN where undefined.
+    """
+    c = np.asarray(correlation, dtype=float)
+    n = len(names)
+    side = min(9.0, max(3.5, 0.2 * n + 2.0))
+    fig = _figure(side + 0.8, side)
+    ax = fig.subplots()
+    image = ax.imshow(np.ma.masked_invalid(c), cmap="RdBu_r", vmin=-1.0, vmax=1.0)
+    ax.set_xticks(np.arange(n), list(names), rotation=90, fontsize=6)
+    ax.set_yticks(np.arange(n), list(names), fontsize=6)
+    ax.set_title("correlation of the estimates", fontsize=9)
+    fig.colorbar(image, ax=ax, shrink=0.8)
+    return fig

@@ -1,0 +1,379 @@
+"""The HTML report of a stored calibration (``GET /v1/calibrations/{id}/report``).
+
+One self-contained page: inline CSS, figures as ``data:image/png;base64`` URIs (app.plots), no
+script or style from the network, so it reads the same in a browser on an offline cell PC or
+saved to a file. It shows what the stored calibration holds and skips what it does not:
+the summary (RMS and max before/after, convergence), the residual of every measurement before
+and after, the parameter table with standard errors, the estimated errors with ±2σ bars, the
+correlation of the estimates, the observability indices of the measured set, and the
+unidentifiable parameters with their dependencies.
+
+The input is the stored calibration as ``GET /v1/calibrations/{id}`` returns it (a dict); the
+keys it uses are listed in :data:`KNOWN_KEYS`. Missing or null keys are left out of the page.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from core.robot import ANGLE_FIELDS
+
+#: Keys of the stored calibration the page reads (all optional).
+KNOWN_KEYS = (
+    "id",
+    "created_at",
+    "robot",
+    "robot_id",
+    "nominal",
+    "nominal_robot_id",
+    "estimates",
+    "unidentifiable",
+    "dependencies",
+    "correlation",
+    "parameters",
+    "indices",
+    "predicted_rms_mm",
+    "residuals",
+    "residuals_before",
+    "residuals_after",
+    "rms_before_mm",
+    "rms_after_mm",
+    "max_before_mm",
+    "max_after_mm",
+    "rms_after_inliers_mm",
+    "validation_rms_mm",
+    "validation_rms_before_mm",
+    "outliers",
+    "n_measurements",
+    "robust",
+    "sigma_scale",
+    "reduced_chi2",
+    "iterations",
+    "converged",
+    "status",
+    "message",
+    "elapsed_s",
+    "warnings",
+)
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 1.5em auto;
+       max-width: 1100px; padding: 0 1em; color: #222; line-height: 1.4; }
+h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { font-size: 1.15em; margin-top: 1.6em;
+     border-bottom: 1px solid #ddd; padding-bottom: 0.2em; }
+.sub { color: #666; margin-top: 0; }
+table { border-collapse: collapse; margin: 0.5em 0; font-size: 0.9em; }
+th, td { border: 1px solid #ddd; padding: 0.25em 0.6em; text-align: right; }
+th { background: #f4f4f4; } td.name, th.name { text-align: left; font-family: monospace; }
+.kpi { display: flex; flex-wrap: wrap; gap: 0.8em; margin: 0.8em 0; }
+.kpi div { background: #f6f8fa; border: 1px solid #e1e4e8; border-radius: 6px;
+           padding: 0.5em 0.9em; min-width: 9em; }
+.kpi b { display: block; font-size: 1.25em; }
+.ok { color: #1a7f37; } .bad { color: #cf222e; }
+img.figure { max-width: 100%; height: auto; border: 1px solid #eee; margin: 0.4em 0; }
+ul.warn li { color: #9a6700; }
+.scroll { max-height: 28em; overflow-y: auto; display: inline-block; }
+footer { color: #888; font-size: 0.8em; margin-top: 2em; }
+"""
+
+# Counts the figures the browser decoded (tests read it from the DOM).
+_SCRIPT = """
+window.addEventListener("load", function () {
+  var imgs = document.querySelectorAll("img.figure"), ok = 0;
+  for (var i = 0; i < imgs.length; i++) {
+    if (imgs[i].complete && imgs[i].naturalWidth > 0) { ok++; }
+  }
+  document.body.setAttribute("data-figures-decoded", String(ok));
+  document.body.setAttribute("data-figures", String(imgs.length));
+});
+"""
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _num(value: Any) -> float | None:
+    """A finite float, or None (null, NaN, missing, not a number)."""
+    if isinstance(value, bool) or value is None:
+        return None
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        return None
+    return out if math.isfinite(out) else None
+
+
+def _fmt(value: Any, digits: int = 6) -> str:
+    """``digits`` significant digits; a dash for null / NaN."""
+    v = _num(value)
+    return "—" if v is None else f"{v:.{digits}g}"
+
+
+def _is_angle(name: str) -> bool:
+    return name.rsplit(".", 1)[-1] in ANGLE_FIELDS
+
+
+def _table(headers: Iterable[str], rows: Iterable[Iterable[str]], name_cols: int = 1) -> str:
+    head = "".join(
+        f'<th class="name">{_e(h)}</th>' if i < name_cols else f"<th>{_e(h)}</th>"
+        for i, h in enumerate(headers)
+    )
+    body = []
+    for row in rows:
+        cells = "".join(
+            f'<td class="name">{c}</td>' if i < name_cols else f"<td>{c}</td>"
+            for i, c in enumerate(row)
+        )
+        body.append(f"<tr>{cells}</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _figure_img(fig: Any, alt: str) -> str:
+    from app import plots
+
+    return f'<img class="figure" alt="{_e(alt)}" src="{plots.png_data_uri(fig)}">'
+
+
+def _residual_arrays(cal: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+    """Per-measurement residual norms before/after (mm) and ids, from what is stored."""
+    res = cal.get("residuals")
+    if isinstance(res, list) and res and all(isinstance(r, Mapping) for r in res):
+        before = np.array([_num(r.get("before_mm")) for r in res], dtype=float)
+        after = np.array([_num(r.get("after_mm")) for r in res], dtype=float)
+        ids = [str(r.get("id", i)) for i, r in enumerate(res)]
+        return before, after, ids
+    rb, ra = cal.get("residuals_before"), cal.get("residuals_after")
+    if isinstance(rb, list) and isinstance(ra, list) and rb and len(rb) == len(ra):
+
+        def norm(v: Any) -> float:
+            if isinstance(v, list):
+                parts = [_num(x) for x in v]
+                parts = [x for x in parts if x is not None]
+                return math.sqrt(sum(x * x for x in parts)) if parts else math.nan
+            x = _num(v)
+            return abs(x) if x is not None else math.nan
+
+        before = np.array([norm(v) for v in rb], dtype=float)
+        after = np.array([norm(v) for v in ra], dtype=float)
+        return before, after, [str(i) for i in range(len(rb))]
+    return None
+
+
+def _kpis(cal: Mapping[str, Any]) -> str:
+    items = []
+
+    def add(label: str, key: str, unit: str = " mm") -> None:
+        v = _num(cal.get(key))
+        if v is not None:
+            items.append(f"<div>{_e(label)}<b>{_fmt(v)}{_e(unit)}</b></div>")
+
+    add("RMS before", "rms_before_mm")
+    add("RMS after", "rms_after_mm")
+    add("max before", "max_before_mm")
+    add("max after", "max_after_mm")
+    add("predicted RMS (Cramér–Rao)", "predicted_rms_mm")
+    add("validation RMS after", "validation_rms_mm")
+    add("validation RMS before", "validation_rms_before_mm")
+    if "converged" in cal and cal["converged"] is not None:
+        cls, word = ("ok", "yes") if cal["converged"] else ("bad", "no")
+        items.append(f'<div>converged<b class="{cls}">{word}</b></div>')
+    if _num(cal.get("iterations")) is not None:
+        items.append(f"<div>iterations<b>{int(float(cal['iterations']))}</b></div>")
+    if _num(cal.get("n_measurements")) is not None:
+        items.append(f"<div>measurements<b>{int(float(cal['n_measurements']))}</b></div>")
+    return f'<div class="kpi">{"".join(items)}</div>' if items else ""
+
+
+def _estimates_section(cal: Mapping[str, Any]) -> str:
+    est = cal.get("estimates")
+    if not isinstance(est, list) or not est:
+        return ""
+    rows, names, delta, std, angular = [], [], [], [], []
+    for e in est:
+        if not isinstance(e, Mapping) or "name" not in e:
+            continue
+        name = str(e["name"])
+        nom, val, sd = _num(e.get("nominal")), _num(e.get("estimate")), _num(e.get("std"))
+        unit = "deg" if _is_angle(name) else "mm"
+        d = None if nom is None or val is None else val - nom
+        ratio = None if d is None or sd is None or sd == 0 else abs(d) / sd
+        rows.append([_e(name), _e(unit), _fmt(nom), _fmt(val), _fmt(d), _fmt(sd), _fmt(ratio, 3)])
+        if d is not None:
+            names.append(name)
+            delta.append(d)
+            std.append(math.nan if sd is None else sd)
+            angular.append(_is_angle(name))
+    out = ["<h2>Estimated parameters</h2>"]
+    out.append(
+        '<div class="scroll">'
+        + _table(["parameter", "unit", "nominal", "estimate", "error", "std", "|error|/std"], rows)
+        + "</div>"
+    )
+    if names:
+        from app import plots
+
+        fig = plots.figure_parameter_errors(
+            names, np.array(delta), np.array(std), np.array(angular)
+        )
+        out.append(_figure_img(fig, "estimated parameter errors with 2-sigma bars"))
+    corr = cal.get("correlation")
+    if isinstance(corr, list) and corr and len(corr) == len(est):
+        try:
+            c = np.array([[_num(x) if _num(x) is not None else np.nan for x in r] for r in corr])
+        except (TypeError, ValueError):
+            c = None
+        if c is not None and c.shape == (len(est), len(est)):
+            from app import plots
+
+            labels = [str(e.get("name", i)) for i, e in enumerate(est)]
+            fig = plots.figure_correlation(labels, c)
+            off = np.abs(c - np.diag(np.diag(c)))
+            worst = (
+                np.unravel_index(np.nanargmax(off), off.shape) if np.isfinite(off).any() else None
+            )
+            if worst is not None:
+                out.append(
+                    f"<p>Largest correlation: {_e(labels[worst[0]])} with "
+                    f"{_e(labels[worst[1]])}, {_fmt(c[worst], 3)}.</p>"
+                )
+            out.append(_figure_img(fig, "correlation of the estimates"))
+    return "".join(out)
+
+
+def _residuals_section(cal: Mapping[str, Any]) -> str:
+    arrays = _residual_arrays(cal)
+    if arrays is None:
+        return ""
+    before, after, ids = arrays
+    from app import plots
+
+    out = ["<h2>Residuals per measurement</h2>"]
+    out.append(
+        "<p>|model − measured| of each measurement's position part, with the nominal model "
+        "(before) and the calibrated one (after), mm.</p>"
+    )
+    out.append(
+        _figure_img(plots.figure_calibration_residuals(before, after), "residuals before and after")
+    )
+    res = cal.get("residuals")
+    rows = []
+    for i, ident in enumerate(ids):
+        kind, outlier = "", ""
+        if isinstance(res, list) and i < len(res) and isinstance(res[i], Mapping):
+            kind = _e(res[i].get("measure", ""))
+            outlier = "yes" if res[i].get("outlier") else ""
+        rows.append([_e(ident), kind, _fmt(before[i]), _fmt(after[i]), outlier])
+    out.append(
+        "<details><summary>table</summary>"
+        + _table(["id", "measure", "before (mm)", "after (mm)", "outlier"], rows, name_cols=2)
+        + "</details>"
+    )
+    return "".join(out)
+
+
+def _indices_section(cal: Mapping[str, Any]) -> str:
+    idx = cal.get("indices")
+    if not isinstance(idx, Mapping) or not idx:
+        return ""
+    keys = [k for k in ("O1", "O2", "O3", "O4", "O5", "logdet") if k in idx]
+    if not keys:
+        return ""
+    out = ["<h2>Observability of the measured set</h2>"]
+    out.append(
+        "<p>Indices of CONVENTIONS.md over the estimated parameters' columns of E "
+        "(O1: the seed's eq. 16; logdet: D-optimality).</p>"
+    )
+    out.append(_table(keys, [[_fmt(idx.get(k)) for k in keys]], name_cols=0))
+    return "".join(out)
+
+
+def _unidentifiable_section(cal: Mapping[str, Any]) -> str:
+    names = cal.get("unidentifiable")
+    if not isinstance(names, list) or not names:
+        return ""
+    deps = {
+        str(d.get("name")): d
+        for d in cal.get("dependencies") or []
+        if isinstance(d, Mapping) and "name" in d
+    }
+    rows = []
+    for n in names:
+        d = deps.get(str(n))
+        combo = ""
+        if d is not None:
+            terms = [
+                f"{_fmt(c, 3)}·{_e(p)}"
+                for p, c in zip(
+                    d.get("combination") or [], d.get("coefficients") or [], strict=False
+                )
+            ]
+            combo = " + ".join(terms) if terms else "no effect on these measurements"
+        rows.append([_e(n), combo])
+    return "<h2>Not identifiable from these measurements (kept nominal)</h2>" + _table(
+        ["parameter", "moves with"], rows, name_cols=2
+    )
+
+
+def render_calibration_report(calibration: Mapping[str, Any]) -> str:
+    """The HTML page of one stored calibration.
+
+    Parameters
+    ----------
+    calibration : the stored calibration as ``GET /v1/calibrations/{id}`` returns it; every key
+        of :data:`KNOWN_KEYS` is optional.
+
+    Returns
+    -------
+    A complete HTML5 document (str), self-contained (no network needed).
+    """
+    cal = calibration if isinstance(calibration, Mapping) else {}
+    robot = cal.get("robot") if isinstance(cal.get("robot"), Mapping) else {}
+    name = robot.get("name") or "robot"
+    title = f"Calibration {cal.get('id', '')} — {name}".strip()
+    sub = []
+    if cal.get("created_at"):
+        sub.append(f"stored {_e(cal['created_at'])}")
+    if robot.get("convention"):
+        sub.append(f"convention {_e(robot['convention'])}")
+    if cal.get("robot_id"):
+        sub.append(f"calibrated model id {_e(cal['robot_id'])}")
+    if cal.get("robust"):
+        sub.append(f"loss {_e(cal['robust'])}")
+    if cal.get("status"):
+        sub.append(f"status {_e(cal['status'])}")
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="sub">{" · ".join(sub)}</p>' if sub else "",
+        _kpis(cal),
+    ]
+    if cal.get("message"):
+        parts.append(f"<p>{_e(cal['message'])}</p>")
+    warnings = [w for w in cal.get("warnings") or [] if w]
+    if warnings:
+        parts.append('<ul class="warn">' + "".join(f"<li>{_e(w)}</li>" for w in warnings) + "</ul>")
+    outliers = cal.get("outliers") or []
+    if outliers:
+        parts.append(
+            f"<p>Outliers flagged ({len(outliers)}): {_e(', '.join(map(str, outliers)))}.</p>"
+        )
+    parts += [
+        _residuals_section(cal),
+        _estimates_section(cal),
+        _indices_section(cal),
+        _unidentifiable_section(cal),
+        "<footer>Observa calibration report. Units: mm and degrees. Figures are embedded; the "
+        "page needs no network.</footer>",
+        f"<script>{_SCRIPT}</script>",
+        "</body></html>",
+    ]
+    return "\n".join(p for p in parts if p)
