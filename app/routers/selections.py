@@ -33,6 +33,10 @@ def required_indices(ids: list[str], required: list[str]) -> list[int]:
     return out
 
 
+def _opt(value: float | None) -> float | None:
+    return None if value is None else finite_or_none(value)
+
+
 def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
     """The response body (without id/created_at) of a core ``SelectionResult``."""
     selected = [int(i) for i in result.selected]
@@ -42,6 +46,10 @@ def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
             "logdet_upper": float(result.bound.logdet_upper),
             "d_efficiency": float(result.bound.d_efficiency),
             "method": str(result.bound.method),
+            "status": str(getattr(result.bound, "status", "")) or None,
+            "gap": _opt(getattr(result.bound, "gap", None)),
+            "criterion_bound": _opt(getattr(result.bound, "criterion_bound", None)),
+            "criterion_efficiency": _opt(getattr(result.bound, "criterion_efficiency", None)),
         }
     return {
         "selected": [ids[i] for i in selected],

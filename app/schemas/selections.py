@@ -73,7 +73,15 @@ class Bound(BaseModel):
     d_efficiency: float = Field(
         description="exp((logdet − B)/L): the selection is at least this fraction D-optimal."
     )
-    method: str = Field(description="How the bound was obtained.")
+    method: str = Field(description="How the bound was obtained ('conic' or 'frank_wolfe').")
+    status: str | None = Field(None, description="The relaxation's status.")
+    gap: float | None = Field(None, description="logdet_upper − relaxed objective (slack).")
+    criterion_bound: float | None = Field(
+        None, description="E: upper bound on λ_min; A: lower bound on tr(C); null for D."
+    )
+    criterion_efficiency: float | None = Field(
+        None, description="E/A: the selection's value against that bound, in [0, 1]."
+    )
 
 
 class SelectionResponse(BaseModel):

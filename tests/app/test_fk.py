@@ -14,7 +14,9 @@ def test_frames_match_core(client: TestClient) -> None:
     for body in ({"robot_id": "seed"}, {"robot": load_example("seed").to_dict()}):
         r = client.post("/v1/fk", json={**body, "q": q.tolist()})
         assert r.status_code == 200, r.text
-        got = np.array([[f[k] for k in ("x", "y", "z", "rx", "ry", "rz")] for f in r.json()["frames"]])
+        got = np.array(
+            [[f[k] for k in ("x", "y", "z", "rx", "ry", "rz")] for f in r.json()["frames"]]
+        )
         np.testing.assert_allclose(got, tcp_frames(load_example("seed"), q), atol=1e-9)
 
 
@@ -27,7 +29,7 @@ def test_joint_count_mismatch_names_the_pose(client: TestClient) -> None:
 
 def test_nan_and_infinity_are_refused(client: TestClient) -> None:
     for token in (b"NaN", b"Infinity", b"-Infinity"):
-        raw = b'{"robot_id": "seed", "q": [[0, 0, ' + token + b', 0, 0, 0]]}'
+        raw = b'{"robot_id": "seed", "q": [[0, 0, ' + token + b", 0, 0, 0]]}"
         r = client.post("/v1/fk", content=raw, headers={"content-type": "application/json"})
         assert r.status_code == 422, r.text
         assert r.json()["detail"][0]["loc"] == ["body", "q", 0, 2]

@@ -1,0 +1,116 @@
+"""/v1/calibrations: JSON and CSV variants, stored results, the report route, and errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from core.robot import load_example
+
+from .helpers import candidates, jig_measurements, model_of, position_rms
+
+
+def test_noise_free_tracker_data_recover_the_real_robot(client: TestClient) -> None:
+    poses = candidates(client, 40, "position", seed=5)
+    meas = jig_measurements(poses, 0.0, seed=1)
+    r = client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": meas})
+    assert r.status_code == 201, r.text
+    cal = r.json()
+    assert cal["converged"] and cal["rms_after_mm"] < 1e-6 < cal["rms_before_mm"]
+    real = load_example("seed", "real")
+    assert position_rms(model_of(cal["robot"]), real) < 1e-4
+    assert [x["id"] for x in cal["residuals"]] == [m["id"] for m in meas]
+    assert len(cal["estimates"]) == len(cal["parameters"])
+    assert cal["nominal"] == load_example("seed").to_dict()
+    assert cal["indices"]["O1"] > 0
+    # Stored: the result, and the calibrated model under robot_id.
+    assert client.get(f"/v1/calibrations/{cal['id']}").json() == cal
+    stored = client.get(f"/v1/robots/{cal['robot_id']}").json()
+    assert stored["source"] == "calibration" and stored["joints"] == cal["robot"]["joints"]
+    assert cal["id"] in [x["id"] for x in client.get("/v1/calibrations").json()["items"]]
+
+
+def test_robust_loss_flags_the_gross_errors(client: TestClient) -> None:
+    poses = candidates(client, 60, "position", seed=6)
+    meas = jig_measurements(poses, 0.01, seed=2)
+    for i in (7, 30):
+        meas[i]["value"] = [v + 5.0 for v in meas[i]["value"]]
+    body = {
+        "robot_id": "seed",
+        "measurements": meas,
+        "robust": "huber",
+        "noise": {"position_mm": 0.01},
+    }
+    cal = client.post("/v1/calibrations", json=body).json()
+    assert set(cal["outliers"]) == {meas[7]["id"], meas[30]["id"]}
+    assert [r["outlier"] for r in cal["residuals"]].count(True) == 2
+
+
+def test_validation_set_gives_validation_rms(client: TestClient) -> None:
+    poses = candidates(client, 50, "position", seed=7)
+    meas = jig_measurements(poses, 0.0, seed=3)
+    body = {"robot_id": "seed", "measurements": meas[:40], "validation": meas[40:]}
+    cal = client.post("/v1/calibrations", json=body).json()
+    assert cal["validation_rms_mm"] < 1e-4 < cal["validation_rms_before_mm"]
+
+
+def _error(r) -> dict:
+    assert r.status_code == 422, r.text
+    return r.json()["detail"][0]
+
+
+def test_calibration_errors_name_the_field(client: TestClient) -> None:
+    poses = candidates(client, 10, "position")
+    meas = jig_measurements(poses, 0.0, seed=1)
+    bad = [dict(m) for m in meas]
+    bad[2]["value"] = [1.0]
+    d = _error(client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": bad}))
+    assert "measurements[2].value" in d["msg"] and "3 numbers" in d["msg"]
+    bad = [dict(m) for m in meas]
+    bad[4]["q"] = bad[4]["q"] + [0.0]
+    d = _error(client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": bad}))
+    assert d["loc"] == ["body", "measurements", 4, "q"]
+    bad = [dict(m) for m in meas]
+    bad[5]["id"] = bad[1]["id"]
+    d = _error(client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": bad}))
+    assert d["loc"] == ["body", "measurements", 5, "id"]
+    d = _error(
+        client.post(
+            "/v1/calibrations",
+            json={"robot_id": "seed", "measurements": meas, "parameters": ["j1.gamma"]},
+        )
+    )
+    assert "j1.gamma" in d["msg"]
+    d = _error(
+        client.post(
+            "/v1/calibrations", json={"robot_id": "seed", "measurements": meas, "robust": "tukey"}
+        )
+    )
+    assert d["loc"] == ["body", "robust"]
+    assert client.get("/v1/calibrations/nope").status_code == 404
+    assert client.get("/v1/calibrations/nope/report").status_code == 404
+
+
+def test_report_page(client: TestClient) -> None:
+    pytest.importorskip("app.report", reason="app.report (issue 6) not present yet")
+    poses = candidates(client, 40, "position", seed=5)
+    meas = jig_measurements(poses, 0.01, seed=1)
+    cal = client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": meas}).json()
+    r = client.get(f"/v1/calibrations/{cal['id']}/report")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
+    assert "<html" in r.text.lower()
+
+
+def test_residuals_shrink(client: TestClient) -> None:
+    poses = candidates(client, 40, "xyz", seed=8)
+    meas = jig_measurements(poses, 0.02, seed=4)
+    cal = client.post(
+        "/v1/calibrations",
+        json={"robot_id": "seed", "measurements": meas, "noise": {"position_mm": 0.02}},
+    ).json()
+    before = np.array([r["before_mm"] for r in cal["residuals"]])
+    after = np.array([r["after_mm"] for r in cal["residuals"]])
+    np.testing.assert_allclose(np.sqrt(np.mean(before**2)), cal["rms_before_mm"], rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.mean(after**2)), cal["rms_after_mm"], rtol=1e-9)
+    assert cal["rms_after_mm"] < 0.1 < cal["rms_before_mm"]
