@@ -241,8 +241,11 @@ async def create_calibration_csv(
     file: Annotated[
         UploadFile,
         File(
-            description="Measurements as CSV (UTF-8): header 'id,measure,q1..qn,x,y,z,rx,ry,rz'"
-            " (see core.measurement_io): degrees and mm, empty cells where a kind has no value."
+            description="Measurements as CSV (UTF-8), header"
+            " 'q1,...,qn,measure,value1,...,value6' (core.measurement_io): joint readings in"
+            " degrees; value1 the coordinate for x/y/z, value1..3 x, y, z mm for 'position',"
+            " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty."
+            " Measurement ids are the row indices '0', '1', ..."
         ),
     ],
     robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
@@ -260,17 +263,23 @@ async def create_calibration_csv(
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
 ) -> dict[str, Any]:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
-    from core.measurement_io import read_measurements_csv
+    from core.measurement_io import parse_measurements_csv
 
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()
     try:
-        text = raw.decode("utf-8-sig")
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise InputError(("body", "file"), "the CSV file is not UTF-8 text") from None
     with at("file"):
-        parsed = read_measurements_csv(text, n_joints=model.n_joints)
-    ms, ids = parsed.measurements, list(parsed.ids)
+        ms = await runner.run("csv", parse_measurements_csv, text)
+    if ms.n_joints != model.n_joints:
+        raise InputError(
+            ("body", "file"),
+            f"the file has {ms.n_joints} joint columns (q1..q{ms.n_joints}); the robot"
+            f" {robot_id!r} has {model.n_joints} joints",
+        )
+    ids = [str(i) for i in range(ms.n_measurements)]
     _check_count(len(ids), settings, "file")
     names = None
     if parameters is not None and parameters.strip():

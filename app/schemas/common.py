@@ -11,9 +11,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Measure = Literal["pose", "position", "x", "y", "z"]
 Criterion = Literal["D", "E", "A"]
 
-#: A finite number (NaN and ±∞ are refused with a 422 naming the field).
+#: A finite JSON number (NaN, ±∞, strings and booleans are refused with a 422 naming the field).
 #: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.
-Number = Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)]
+Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
 Identifier = Annotated[
     str,
     Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$"),

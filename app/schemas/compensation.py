@@ -40,7 +40,7 @@ class CompensationRequest(RobotRef):
     )
     nominal_robot_id: Identifier | None = Field(None, description="Id of the stored nominal.")
     tolerance_mm: float = Field(
-        1e-3, gt=0, le=1e3, allow_inf_nan=False, description="Residual accepted, mm."
+        1e-3, gt=0, le=1e3, allow_inf_nan=False, strict=True, description="Residual accepted, mm."
     )
     max_iterations: int = Field(50, ge=1, le=1000, description="Newton iterations per target.")
 

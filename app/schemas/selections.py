@@ -60,6 +60,7 @@ class SelectionRequest(RobotRef):
         gt=0,
         le=86_400,
         allow_inf_nan=False,
+        strict=True,
         description="Bound on the selection's work, seconds (capped by OBSERVA_MAX_TIME_LIMIT_S,"
         " which is also the default).",
     )

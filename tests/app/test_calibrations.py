@@ -114,3 +114,66 @@ def test_residuals_shrink(client: TestClient) -> None:
     np.testing.assert_allclose(np.sqrt(np.mean(before**2)), cal["rms_before_mm"], rtol=1e-9)
     np.testing.assert_allclose(np.sqrt(np.mean(after**2)), cal["rms_after_mm"], rtol=1e-9)
     assert cal["rms_after_mm"] < 0.1 < cal["rms_before_mm"]
+
+
+def test_csv_upload_gives_the_same_calibration_as_json(client: TestClient) -> None:
+    from core.measurement_io import format_measurements_csv
+    from core.measurement_set import MeasurementSet
+
+    poses = candidates(client, 36, "xyz", seed=9)
+    meas = jig_measurements(poses, 0.02, seed=5)
+    for m in meas:
+        m.pop("id")
+    ms = MeasurementSet.from_lists(
+        [m["q"] for m in meas], [m["measure"] for m in meas], [m["value"] for m in meas]
+    )
+    text = format_measurements_csv(ms)
+    form = {"robot_id": "seed", "noise_position_mm": "0.02", "robust": "none"}
+    r = client.post(
+        "/v1/calibrations/csv", data=form, files={"file": ("jig.csv", text, "text/csv")}
+    )
+    assert r.status_code == 201, r.text
+    from_csv = r.json()
+    from_json = client.post(
+        "/v1/calibrations",
+        json={"robot_id": "seed", "measurements": meas, "noise": {"position_mm": 0.02}},
+    ).json()
+    np.testing.assert_allclose(from_csv["rms_after_mm"], from_json["rms_after_mm"], rtol=1e-9)
+    assert [e["name"] for e in from_csv["estimates"]] == [e["name"] for e in from_json["estimates"]]
+    assert client.get(f"/v1/calibrations/{from_csv['id']}").json() == from_csv
+
+
+def test_csv_errors_name_line_and_column(client: TestClient) -> None:
+    text = "q1,q2,q3,q4,q5,q6,measure,value1\n0,0,0,0,0,0,x,abc\n"
+    r = client.post(
+        "/v1/calibrations/csv",
+        data={"robot_id": "seed"},
+        files={"file": ("bad.csv", text, "text/csv")},
+    )
+    d = _error(r)
+    assert d["loc"] == ["body", "file"] and "line 2" in d["msg"] and "value1" in d["msg"]
+    text = "q1,q2,q3,measure,value1\n0,0,0,x,1\n"
+    d = _error(
+        client.post(
+            "/v1/calibrations/csv",
+            data={"robot_id": "seed"},
+            files={"file": ("bad.csv", text, "text/csv")},
+        )
+    )
+    assert "3 joint columns" in d["msg"]
+    d = _error(
+        client.post(
+            "/v1/calibrations/csv",
+            data={"robot_id": "seed"},
+            files={"file": ("bad.csv", b"\xff\xfe\x00", "text/csv")},
+        )
+    )
+    assert "UTF-8" in d["msg"]
+    r = client.post(
+        "/v1/calibrations/csv",
+        data={"robot_id": "zzz"},
+        files={"file": ("a.csv", "q1\n", "text/csv")},
+    )
+    assert r.status_code == 404
+    r = client.post("/v1/calibrations/csv", data={"robot_id": "seed"})
+    assert r.status_code == 422
