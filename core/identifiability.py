@@ -60,6 +60,42 @@ class Identifiability:
         return tuple(d.name for d in self.dependent)
 
 
+class IdentifiabilityError(ValueError):
+    """Parameters a caller asked for cannot be identified from the poses at hand.
+
+    ``field`` names the request field at fault (``parameters`` or ``poses``); the message lists
+    each dependent parameter with the combination it is confounded with.
+    """
+
+    def __init__(self, result: Identifiability, field: str = "parameters") -> None:
+        self.result = result
+        self.field = field
+        if field == "parameters":
+            text = (
+                f"parameters: these poses cannot identify {len(result.dependent)} of the "
+                f"requested parameters: {describe_dependencies(result)}; drop them or add "
+                "poses"
+            )
+        else:
+            text = "poses: these poses identify no parameter at all"
+        super().__init__(text)
+
+
+def describe_dependencies(result: Identifiability, limit: int = 8) -> str:
+    """``'j2.d (= 1·j3.d), tool.rx (no effect)'`` for the first ``limit`` dependent names."""
+    parts = []
+    for dep in result.dependent[:limit]:
+        if not dep.combination:
+            parts.append(f"{dep.name} (no effect on these measurements)")
+        else:
+            combo = " + ".join(
+                f"{c:.3g}·{n}" for n, c in zip(dep.combination, dep.coefficients, strict=True)
+            )
+            parts.append(f"{dep.name} (= {combo})")
+    more = len(result.dependent) - limit
+    return ", ".join(parts) + (f" and {more} more" if more > 0 else "")
+
+
 def preference_order(names: Sequence[str]) -> list[int]:
     """Column indices in keep-first order: tool frame, joints from last to first, base frame."""
 

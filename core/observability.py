@@ -10,9 +10,15 @@ depend on the units and on the scaling.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from core.identifiability import Identifiability, IdentifiabilityError, identify
+from core.jacobian import error_propagation, pose_jacobian
+from core.measurements import Noise
+from core.robot import RobotModel
 
 #: Singular values below this fraction of σ_1 count as zero (rank deficiency, not noise).
 RANK_RTOL = 1e-12
@@ -124,3 +130,77 @@ def predicted_rms_mm(E_w: np.ndarray, J_eval_position: np.ndarray) -> float:
     J = np.asarray(J_eval_position, dtype=float)
     per_pose = np.einsum("pil,lk,pik->p", J, C, J)
     return float(math.sqrt(max(float(np.mean(per_pose)), 0.0)))
+
+
+@dataclass(frozen=True)
+class PoseAssessment:
+    """How well a pose set observes the parameters (``assess_poses``).
+
+    Attributes
+    ----------
+    indices : O1–O5 and logdet of the identified columns (whitened when noise was given).
+    parameters : the identified parameter names, in column order.
+    identifiability : the full rank / dependency report over the candidate names.
+    predicted_rms_mm : Cramér–Rao RMS TCP position error over the evaluation poses (the
+        measured poses unless others were given), mm; None without noise.
+    n_poses, n_rows : M and the number of stacked rows.
+    """
+
+    indices: Indices
+    parameters: tuple[str, ...]
+    identifiability: Identifiability
+    predicted_rms_mm: float | None
+    n_poses: int
+    n_rows: int
+
+    @property
+    def unidentifiable(self) -> tuple[str, ...]:
+        """Names the poses cannot identify."""
+        return self.identifiability.unidentifiable
+
+
+def assess_poses(
+    model: RobotModel,
+    q_deg: np.ndarray,
+    kinds: str | Sequence[str] = "position",
+    parameters: Sequence[str] | None = None,
+    noise: Noise | None = None,
+    eval_q_deg: np.ndarray | None = None,
+) -> PoseAssessment:
+    """Identifiable parameters, indices and predicted accuracy of measuring ``q_deg`` as ``kinds``.
+
+    Parameters
+    ----------
+    model : the robot (nominal).
+    q_deg : array, shape (N, n), joint readings in degrees.
+    kinds : one measurement kind or one per pose.
+    parameters : names that must all be identified (else :class:`IdentifiabilityError`);
+        default every geometric parameter, minus those these poses cannot identify.
+    noise : row noise; whitens E and enables the Cramér–Rao prediction.
+    eval_q_deg : poses (P, n) over which to predict the RMS error; default the measured poses.
+    """
+    names = (
+        model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
+    )
+    ep = error_propagation(model, q_deg, kinds, names, noise)
+    ident = identify(ep.E, names)
+    if parameters is not None and ident.unidentifiable:
+        raise IdentifiabilityError(ident, "parameters")
+    if not ident.identifiable:
+        raise IdentifiabilityError(ident, "poses")
+    column = {n: i for i, n in enumerate(names)}
+    E = ep.E[:, [column[n] for n in ident.identifiable]]
+    indices = observability_indices(E, ep.n_poses)
+    predicted = None
+    if noise is not None and indices.O3 > 0:
+        q_eval = model.check_q(q_deg if eval_q_deg is None else eval_q_deg, "eval_q")
+        J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
+        predicted = predicted_rms_mm(E, J_eval)
+    return PoseAssessment(
+        indices=indices,
+        parameters=ident.identifiable,
+        identifiability=ident,
+        predicted_rms_mm=predicted,
+        n_poses=ep.n_poses,
+        n_rows=int(E.shape[0]),
+    )

@@ -88,3 +88,23 @@ def test_d_efficiency():
     assert d_efficiency(10.0, 10.0, 5) == 1.0
     assert math.isclose(d_efficiency(9.0, 10.0, 5), math.exp(-0.2))
     assert d_efficiency(-math.inf, 10.0, 5) == 0.0
+
+
+def test_assess_poses_composes_identify_indices_and_prediction():
+    import pytest
+
+    from core.identifiability import IdentifiabilityError
+    from core.observability import assess_poses
+
+    q = poses(50, 9)
+    noise = Noise(position_mm=0.02)
+    result = assess_poses(SEED, q, ["x", "y", "z"] * 16 + ["x", "y"], noise=noise,
+                          eval_q_deg=poses(100, 10))
+    ep = identified(q, ["x", "y", "z"] * 16 + ["x", "y"], noise)
+    assert result.parameters == ep.parameters
+    assert math.isclose(result.indices.O1, observability_indices(ep.E, 50).O1, rel_tol=1e-12)
+    J, _ = pose_jacobian(SEED, poses(100, 10), ep.parameters, orientation=False)
+    assert math.isclose(result.predicted_rms_mm, predicted_rms_mm(ep.E, J), rel_tol=1e-12)
+    assert {"tool.rx", "j6.d"} <= set(result.unidentifiable)
+    with pytest.raises(IdentifiabilityError, match="tool.rx"):
+        assess_poses(SEED, q, "position", parameters=["j1.theta", "tool.rx"])
