@@ -26,13 +26,14 @@ What is measured, exactly
 
 Estimators
 ----------
-``estimator="calibrate"`` calls ``core.estimation.calibrate`` for every subset and campaign
-(warm-started at that campaign's all-pool estimate, in a process pool). ``"gauss-newton"`` (the
-default, ~100× faster) takes one Gauss–Newton step from the campaign's all-pool estimate θ*:
-``θ_S = θ* + argmin_Δ ‖W(r*_S − E*_S Δ)‖`` with E* and r* the whitened Jacobian and residuals at θ*
-(which ``calibrate`` computed over the whole pool). θ* is within noise of every subset's optimum,
-so the step's error is second order in that distance (µm² terms); ``tests/app/test_study.py``
-checks it against ``calibrate`` on random subsets.
+``estimator="calibrate"`` (the default) calls ``core.estimation.calibrate`` for every subset and
+campaign, in a process pool of ``workers``, started at that campaign's all-pool estimate (the
+least-squares optimum does not depend on the start; it saves iterations). ``"gauss-newton"`` is
+a fast path (~50× faster) for large runs: one Gauss–Newton step from the campaign's all-pool
+estimate θ*, ``θ_S = θ* + argmin_Δ ‖r*_S − E*_S Δ‖`` with E* and r* the whitened Jacobian and
+residuals at θ* restricted to the subset's rows. θ* is within noise of every subset's optimum,
+so the step's error is second order in that distance; ``tests/app/test_study.py`` checks it
+against ``calibrate`` subset by subset (RMS within a few per cent).
 """
 
 from __future__ import annotations
@@ -91,9 +92,9 @@ class StudyConfig:
     cluster_size: int = 30
     spread_deg: float = 10.0
     noise_mm: float = 0.02
-    repeats: int = 5
+    repeats: int = 3
     seed: int = 0
-    estimator: str = "gauss-newton"
+    estimator: str = "calibrate"
     workers: int = 2
     selection_method: str = "auto"
     selection_time_limit_s: float | None = 20.0
@@ -857,6 +858,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the study from parsed arguments; print where the outputs are. Exit code."""
     try:
+        nominal = _load_model(args.robot, "nominal")
         if args.real is not None:
             real = _load_model(args.real, "real")
         elif args.robot in example_names() or _is_pair_file(args.robot):
@@ -865,7 +867,6 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(
                 "real: a single Robot JSON file needs --real (the robot the measurements come from)"
             )
-        nominal = _load_model(args.robot, "nominal")
         config = StudyConfig(
             sizes=tuple(args.sizes),
             draws=args.draws,
