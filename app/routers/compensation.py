@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter
 
-from app.convert import finite_or_none
+from app.convert import floats
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
 from app.schemas.common import RobotRef
@@ -47,8 +47,8 @@ async def compensate_targets(
     if body.targets is not None:
         keys = ("x", "y", "z", "rx", "ry", "rz") if body.match == "pose" else ("x", "y", "z")
         targets = np.array([[getattr(t, k) for k in keys] for t in body.targets], dtype=float)
-    else:
-        for i, row in enumerate(body.q or []):
+    if body.q is not None:
+        for i, row in enumerate(body.q):
             if len(row) != model.n_joints:
                 raise InputError(
                     ("body", "q", i),
@@ -67,13 +67,16 @@ async def compensate_targets(
             tolerance_mm=body.tolerance_mm,
             max_iterations=body.max_iterations,
         )
-    residual = [finite_or_none(v) for v in np.asarray(result.residual_mm, dtype=float)]
     return {
-        "q": np.asarray(result.q_deg, dtype=float).tolist(),
-        "residual_mm": [r if r is not None else float("nan") for r in residual],
+        "q": floats(result.q_deg),
+        "residual_mm": floats(result.residual_mm),
+        "orientation_residual_deg": floats(result.orientation_residual_deg),
+        "correction_deg": floats(result.correction_deg),
         "reachable": [bool(v) for v in np.asarray(result.reachable)],
         "within_limits": [bool(v) for v in np.asarray(result.within_limits)],
-        "iterations": int(np.max(result.iterations)) if np.size(result.iterations) else 0,
+        "iterations": int(result.iterations),
+        "status": str(result.status),
+        "message": str(result.message),
         "elapsed_s": float(result.elapsed_s),
         "warnings": [str(w) for w in result.warnings],
     }

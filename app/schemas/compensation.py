@@ -32,8 +32,8 @@ class CompensationRequest(RobotRef):
     )
     q: list[list[Number]] | None = Field(
         None,
-        description="Nominal joint commands, degrees: the targets are where the nominal model"
-        " puts the TCP for them.",
+        description="Nominal joint commands, degrees: without 'targets', the targets are where"
+        " the nominal model puts the TCP for them; with 'targets', the solver's start.",
     )
     nominal: Robot | None = Field(
         None, description="The nominal model (for 'q'), inline; or 'nominal_robot_id'."
@@ -46,11 +46,15 @@ class CompensationRequest(RobotRef):
 
     @model_validator(mode="after")
     def _one_target_kind(self) -> CompensationRequest:
-        if (self.targets is None) == (self.q is None):
-            raise ValueError("give exactly one of 'targets' (frames) or 'q' (nominal commands)")
+        if self.targets is None and self.q is None:
+            raise ValueError("give 'targets' (frames) or 'q' (nominal commands), or both")
+        if self.targets is not None and self.q is not None and len(self.targets) != len(self.q):
+            raise ValueError(
+                f"'targets' ({len(self.targets)}) and 'q' ({len(self.q)}) differ in length"
+            )
         if self.nominal is not None and self.nominal_robot_id is not None:
             raise ValueError("give at most one of 'nominal' and 'nominal_robot_id'")
-        if self.q is not None and self.nominal is None and self.nominal_robot_id is None:
+        if self.targets is None and self.nominal is None and self.nominal_robot_id is None:
             raise ValueError("'q' needs the nominal model: 'nominal' or 'nominal_robot_id'")
         return self
 
@@ -59,9 +63,21 @@ class CompensationResponse(BaseModel):
     """Corrected commands and how close the calibrated robot gets with them."""
 
     q: list[list[float]] = Field(description="Corrected joint commands, degrees, per target.")
-    residual_mm: list[float] = Field(description="Remaining TCP position error per target, mm.")
-    reachable: list[bool] = Field(description="Residual within the tolerance.")
+    residual_mm: list[float | None] = Field(
+        description="Remaining TCP position error per target, mm."
+    )
+    orientation_residual_deg: list[float | None] = Field(
+        description="Remaining orientation error per target, degrees (null for position targets)."
+    )
+    correction_deg: list[list[float | None]] = Field(
+        description="q − nominal command, degrees (null without commands)."
+    )
+    reachable: list[bool] = Field(description="The tolerances are met.")
     within_limits: list[bool] = Field(description="Corrected command within the joint limits.")
-    iterations: int = Field(description="Iterations used.")
+    iterations: int = Field(description="Iterations used (the slowest target).")
+    status: str = Field(
+        description="'converged' (every target reached within limits) or 'partial'."
+    )
+    message: str = Field(description="What happened, in words.")
     elapsed_s: float = Field(description="Engine time, seconds.")
     warnings: list[str] = Field(description="Anything the client should know.")

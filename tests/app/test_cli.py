@@ -1,0 +1,42 @@
+"""The observa command line: serve options reach uvicorn; study is delegated to app.study."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from app import cli
+
+
+def test_serve_passes_host_and_port_to_uvicorn(monkeypatch) -> None:
+    import uvicorn
+
+    seen = {}
+    monkeypatch.setattr(uvicorn, "run", lambda target, **kw: seen.update(target=target, **kw))
+    assert cli.main(["serve", "--host", "127.0.0.1", "--port", "8123"]) == 0
+    assert seen["target"] == "app.main:app"
+    assert (seen["host"], seen["port"], seen["reload"]) == ("127.0.0.1", 8123, False)
+
+
+def test_unknown_serve_option_is_an_error() -> None:
+    with pytest.raises(SystemExit):
+        cli.main(["serve", "--bogus"])
+
+
+def test_study_is_delegated(monkeypatch) -> None:
+    import app.study
+
+    got = {}
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--subsets", type=int)
+
+    def run(args: argparse.Namespace) -> int:
+        got["subsets"] = args.subsets
+        return 3
+
+    monkeypatch.setattr(app.study, "add_arguments", add_arguments)
+    monkeypatch.setattr(app.study, "run", run)
+    assert cli.main(["study", "--subsets", "7"]) == 3
+    assert got == {"subsets": 7}

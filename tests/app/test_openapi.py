@@ -1,0 +1,122 @@
+"""openapi.json is the app's own document, and every worked request example is accepted."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.main import create_app
+
+ROOT = Path(__file__).resolve().parents[2]
+
+EXAMPLES = {
+    "/v1/fk": "FKRequest",
+    "/v1/observability": "ObservabilityRequest",
+    "/v1/selections": "SelectionRequest",
+    "/v1/calibrations": "CalibrationRequest",
+    "/v1/candidates": "CandidatesRequest",
+    "/v1/compensation": "CompensationRequest",
+    "/v1/robots": "RobotCreate",
+}
+
+
+def test_committed_openapi_json_matches_the_app() -> None:
+    committed = json.loads((ROOT / "openapi.json").read_text(encoding="utf-8"))
+    assert committed == create_app().openapi(), (
+        "openapi.json is stale: run python3 scripts/generate_openapi.py"
+    )
+
+
+def test_generator_check_mode_agrees() -> None:
+    script = ROOT / "scripts" / "generate_openapi.py"
+    done = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_contract_paths_and_fields_are_documented() -> None:
+    doc = create_app().openapi()
+    for path in (
+        "/v1/fk",
+        "/v1/observability",
+        "/v1/selections",
+        "/v1/calibrations",
+        "/v1/compensation",
+        "/v1/candidates",
+        "/v1/robots",
+        "/v1/robots/{robot_id}",
+        "/v1/selections/{selection_id}",
+        "/v1/calibrations/{calibration_id}",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ):
+        assert path in doc["paths"], path
+    schemas = doc["components"]["schemas"]
+    fields = {
+        "FKResponse": {"frames"},
+        "ObservabilityResponse": {
+            "indices",
+            "parameters",
+            "unidentifiable",
+            "rank",
+            "predicted_rms_mm",
+        },
+        "SelectionResponse": {
+            "id",
+            "selected",
+            "indices",
+            "bound",
+            "parameters",
+            "unidentifiable",
+            "method",
+            "elapsed_s",
+        },
+        "CalibrationResponse": {
+            "id",
+            "robot",
+            "estimates",
+            "unidentifiable",
+            "rms_before_mm",
+            "rms_after_mm",
+            "converged",
+            "iterations",
+        },
+        "CompensationResponse": {"q", "residual_mm"},
+        "CandidatesResponse": {"candidates"},
+        "Indices": {"O1", "O2", "O3", "O4", "O5", "logdet"},
+        "Pose": {"id", "q", "measure"},
+        "Robot": {"name", "convention", "joints", "base", "tool"},
+    }
+    for name, wanted in fields.items():
+        assert wanted <= set(schemas[name]["properties"]), name
+
+
+def _descriptions_missing(schemas: dict) -> list[str]:
+    missing = []
+    for name, schema in schemas.items():
+        for field, prop in schema.get("properties", {}).items():
+            if not prop.get("description"):
+                missing.append(f"{name}.{field}")
+    return missing
+
+
+def test_every_field_is_described() -> None:
+    schemas = create_app().openapi()["components"]["schemas"]
+    ours = {
+        k: v
+        for k, v in schemas.items()
+        if not k.startswith(("HTTPValidationError", "ValidationError", "Body_"))
+    }
+    assert _descriptions_missing(ours) == []
+
+
+@pytest.mark.parametrize("path,schema", sorted(EXAMPLES.items()))
+def test_worked_examples_are_accepted(client, path: str, schema: str) -> None:
+    doc = client.app.openapi()
+    example = doc["components"]["schemas"][schema]["examples"][0]
+    r = client.post(path, json=example)
+    assert r.status_code in (200, 201), r.text
