@@ -411,6 +411,7 @@ def calibrate(
     converged = True
     messages: list[str] = []
     model = nominal
+    ident_at = None
     for refit in range(MAX_REFITS + 1):
         fit = _least_squares(prob, names, theta, base, "linear", 1.0, max_iterations)
         iterations += fit.iterations
@@ -422,6 +423,7 @@ def calibrate(
             break
         all_names = model.parameter_names()
         ident = identify(prob.whitened_jacobian(model, all_names), all_names)
+        ident_at = (model, ident)
         if ident.rank <= len(names) or refit == MAX_REFITS:
             break
         grown = [n for n in ident.identifiable if n not in names]
@@ -531,7 +533,10 @@ def calibrate(
         )
 
     all_names = model.parameter_names()
-    ident_all = identify(prob.whitened_jacobian(model, all_names), all_names)
+    if ident_at is not None and ident_at[0] is model:
+        ident_all = ident_at[1]
+    else:
+        ident_all = identify(prob.whitened_jacobian(model, all_names), all_names)
     unident = tuple(n for n in all_names if n not in names and n in ident_all.unidentifiable)
     deps = tuple(d for d in ident_all.dependent if d.name in unident)
     if fixed:

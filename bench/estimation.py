@@ -1,0 +1,118 @@
+"""Estimation speed and statistical efficiency (issue 4).
+
+1. Time to converge: seed robot (nominal → Table 1 "real"), 120 single-coordinate jig
+   measurements (x, y, z cycling) at random poses, noise 0.02 mm, default parameter set
+   (the 27 identifiable ones); median wall time of ``calibrate`` over repeats (each a fresh
+   noise draw). Target ≤ 0.2 s. Also shown: 120 tracker positions, and robust (Huber) fits.
+2. Monte-Carlo efficiency: the same 120 poses, ``--draws`` noise draws (≥ 200); per draw the
+   mean squared TCP position error of the calibrated model against the real robot over 500
+   fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
+   real robot for the identified set). An efficient estimator gives 1; target ≤ 1.1.
+
+    python3 bench/estimation.py [--repeats 15] [--draws 200] [--blas-default]
+
+BLAS runs single-threaded unless ``--blas-default`` (or OPENBLAS_NUM_THREADS is set): these are
+small matrices (≤ 360 × 42), where OpenBLAS threads only contend, badly so on a loaded 2-core
+machine (measured here: 10–40× slower with the default threads under load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+if "--blas-default" not in sys.argv:  # must precede the first numpy import
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from core.estimation import calibrate  # noqa: E402
+from core.jacobian import error_propagation, pose_jacobian  # noqa: E402
+from core.kinematics import tcp_positions  # noqa: E402
+from core.measurements import Noise  # noqa: E402
+from core.observability import predicted_rms_mm  # noqa: E402
+from core.robot import load_example  # noqa: E402
+from core.simulation import simulate_measurements  # noqa: E402
+
+
+def _timing(nominal, real, q, kinds, noise, repeats, robust="none", label=""):
+    times, iters, n_params = [], [], 0
+    for k in range(repeats):
+        ms = simulate_measurements(real, q, kinds, noise, seed=10_000 + k)
+        start = time.perf_counter()
+        res = calibrate(nominal, ms, noise=noise, robust=robust)
+        times.append(time.perf_counter() - start)
+        iters.append(res.iterations)
+        n_params = len(res.parameters)
+        if not res.converged:
+            print(f"  warning: run {k} did not converge: {res.message}")
+    t = np.array(times)
+    print(
+        f"{label:<44} L = {n_params:2d}  median {np.median(t) * 1e3:7.1f} ms  "
+        f"(min {t.min() * 1e3:6.1f}, max {t.max() * 1e3:6.1f})  "
+        f"Jacobian evaluations median {int(np.median(iters))}"
+    )
+    return float(np.median(t))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--blas-default", action="store_true", help="keep BLAS's own threading")
+    args = parser.parse_args()
+    print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(library default)')}")
+    nominal, real = load_example("seed", "nominal"), load_example("seed", "real")
+    noise = Noise(position_mm=0.02, orientation_deg=0.01)
+    limits = nominal.joint_limits_deg()
+    rng = np.random.default_rng(0)
+    q = rng.uniform(limits[:, 0], limits[:, 1], (120, 6))
+    jig = np.array(["x", "y", "z"] * 40)
+    q_eval = rng.uniform(limits[:, 0], limits[:, 1], (500, 6))
+
+    print("== time to converge (seed robot, noise 0.02 mm) ==")
+    calibrate(nominal, simulate_measurements(real, q, jig, noise, seed=1), noise=noise)  # warm
+    median = _timing(
+        nominal, real, q, jig, noise, args.repeats, label="120 jig measurements (x/y/z), plain"
+    )
+    _timing(nominal, real, q, "position", noise, args.repeats, label="120 tracker positions, plain")
+    _timing(nominal, real, q, jig, noise, max(3, args.repeats // 3), "huber", "120 jig, huber")
+    print(f"target <= 200 ms: {'met' if median <= 0.2 else 'NOT met'} ({median * 1e3:.1f} ms)")
+
+    print(f"\n== Monte-Carlo efficiency ({args.draws} noise draws, 500 evaluation poses) ==")
+    p_real = tcp_positions(real, q_eval)
+    mse, names = [], None
+    start = time.perf_counter()
+    for k in range(args.draws):
+        ms = simulate_measurements(real, q, jig, noise, seed=20_000 + k)
+        res = calibrate(nominal, ms, noise=noise)
+        if names is None:
+            names = res.parameters
+        elif res.parameters != names:
+            print(f"  note: draw {k} identified a different set ({len(res.parameters)} names)")
+        d = tcp_positions(res.model, q_eval) - p_real
+        mse.append(float(np.mean(np.sum(d**2, axis=1))))
+    elapsed = time.perf_counter() - start
+    e_w = error_propagation(real, q, jig, list(names), noise).E
+    j_eval, _ = pose_jacobian(real, q_eval, list(names), orientation=False)
+    pred = predicted_rms_mm(e_w, j_eval)
+    mse_arr = np.array(mse)
+    eff = float(mse_arr.mean() / pred**2)
+    se = float(mse_arr.std(ddof=1) / math.sqrt(len(mse_arr)) / pred**2)
+    print(f"parameters L = {len(names)}; Cramér–Rao RMS prediction {pred * 1e3:.2f} µm")
+    print(
+        f"RMS TCP error over draws {math.sqrt(mse_arr.mean()) * 1e3:.2f} µm; "
+        f"efficiency mean(MSE) / CR² = {eff:.3f} ± {1.96 * se:.3f} (95 % CI)"
+    )
+    print(f"target <= 1.1: {'met' if eff <= 1.1 else 'NOT met'}  ({elapsed:.1f} s for the draws)")
+
+
+if __name__ == "__main__":
+    main()
