@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.blas import single_threaded_blas
 from core.chain import Chain, compile_chain
 from core.kinematics import ChainWalk, walk_chain
 from core.measurements import Noise, check_kinds, row_layout
@@ -100,7 +101,12 @@ def _columns(
             c = station.local_axis[i]
             if chain.rotation[station.elements[i]]:
                 g_pos[r, :, :3] = _cross_matrix(c)
-                g_pos[r, :, 3] = -np.cross(c, station.local_origin[i])
+                d = station.local_origin[i]  # −c × d, written out (np.cross is slow on 3-vectors)
+                g_pos[r, :, 3] = (
+                    c[2] * d[1] - c[1] * d[2],
+                    c[0] * d[2] - c[2] * d[0],
+                    c[1] * d[0] - c[0] * d[1],
+                )
                 g_ori[r, :, 3] = c
             else:
                 g_pos[r, :, 3] = c
@@ -149,8 +155,9 @@ def _pose_jacobian_t(
     chain = compile_chain(model)
     index = chain.index_of()
     elements = np.array([index[name] for name in names], dtype=int)
-    walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q), stations=True)
-    j_pos, j_ori = _columns(chain, walk, elements, orientation)
+    with single_threaded_blas():
+        walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q), stations=True)
+        j_pos, j_ori = _columns(chain, walk, elements, orientation)
     blocks = j_pos if j_ori is None else np.concatenate([j_pos, j_ori], axis=1)
     # (L, rows, N) → (L, N, rows): rows of one pose adjacent, so Eᵀ is a reshape of it.
     return np.ascontiguousarray(blocks.transpose(0, 2, 1)), walk.origin.T

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.blas import single_threaded_blas
 from core.chain import Chain, compile_chain
 from core.frames import frame_from_transform
 from core.robot import RobotModel
@@ -153,7 +154,8 @@ def forward_kinematics(model: RobotModel, q_deg: np.ndarray) -> np.ndarray:
     """
     q = model.check_q(q_deg)
     chain = compile_chain(model)
-    walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q))
+    with single_threaded_blas():
+        walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q))
     return walk.transforms()
 
 
