@@ -249,6 +249,7 @@ def compensate(
     tolerance_deg: float = 1e-4,
     starts: int = DEFAULT_STARTS,
     seed: int | None = 0,
+    match: str = "auto",
 ) -> CompensationResult:
     """Joint angles that make ``calibrated`` reach the targets (module docstring for the method).
 
@@ -265,6 +266,9 @@ def compensate(
     tolerance_deg : orientation tolerance of a reached frame target (degrees).
     starts : starting configurations per target when no command is given (the best is kept).
     seed : seed of those starting configurations.
+    match : ``"pose"`` (position and orientation), ``"position"`` (TCP position only, e.g. for a
+        model calibrated from position data, whose tool orientation is not identified) or
+        ``"auto"``: position for (T, 3) targets, pose for frames and for nominal commands.
 
     Returns
     -------
@@ -276,6 +280,8 @@ def compensate(
     """
     start_time = time.perf_counter()
     warnings: list[str] = []
+    if match not in ("auto", "pose", "position"):
+        raise CompensationError(f"match: expected 'auto', 'pose' or 'position', got {match!r}")
     for name, value in (("tolerance_mm", tolerance_mm), ("tolerance_deg", tolerance_deg)):
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise CompensationError(f"{name}: expected a positive number, got {value!r}")
@@ -318,8 +324,14 @@ def compensate(
         if targets.shape[1] == 6:
             t_target = transform_from_frame(targets)
             p_t, r_t = t_target[:, :3, 3], t_target[:, :3, :3]
+        elif match == "pose":
+            raise CompensationError(
+                "targets: match='pose' needs frames (T, 6) with rx, ry, rz, got positions (T, 3)"
+            )
         else:
             p_t, r_t = targets, None
+    if match == "position":
+        r_t = None
     n_targets = p_t.shape[0]
     limits = calibrated.joint_limits_deg()
     tol_rad = math.radians(tolerance_deg)

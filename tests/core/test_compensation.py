@@ -157,3 +157,17 @@ def test_caller_mistakes_name_the_field():
     with pytest.raises(CompensationError, match="max_iterations"):
         compensate(NOMINAL, np.zeros((1, 3)), max_iterations=0)
     assert issubclass(CompensationError, ValueError)
+
+
+def test_match_position_ignores_orientation_of_commands(calibrated):
+    _, res = calibrated
+    q_cmd = _random_q(40, seed=13, shrink=0.9)
+    out = compensate(res.model, q_nominal_deg=q_cmd, nominal=NOMINAL, match="position")
+    assert out.reachable.all() and np.isnan(out.orientation_residual_deg).all()
+    np.testing.assert_allclose(
+        tcp_positions(res.model, out.q_deg), tcp_positions(NOMINAL, q_cmd), atol=1e-3
+    )
+    with pytest.raises(CompensationError, match="match='pose' needs frames"):
+        compensate(res.model, np.zeros((1, 3)), match="pose")
+    with pytest.raises(CompensationError, match="match: expected"):
+        compensate(res.model, np.zeros((1, 3)), match="both")
