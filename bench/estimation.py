@@ -9,27 +9,22 @@
    fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
    real robot for the identified set). An efficient estimator gives 1; target ≤ 1.1.
 
-    python3 bench/estimation.py [--repeats 15] [--draws 200] [--blas-default]
+    python3 bench/estimation.py [--repeats 15] [--draws 200]
 
-BLAS runs single-threaded unless ``--blas-default`` (or OPENBLAS_NUM_THREADS is set): these are
-small matrices (≤ 360 × 42), where OpenBLAS threads only contend, badly so on a loaded 2-core
-machine (measured here: 10–40× slower with the default threads under load).
+``calibrate`` runs BLAS single-threaded (``core.blas``): its matrices are small (≤ 360 × 42),
+and OpenBLAS threads only contend, badly so on a loaded 2-core machine (10–40× slower measured
+here before that).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
-if "--blas-default" not in sys.argv:  # must precede the first numpy import
-    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(_var, "1")
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -66,9 +61,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--draws", type=int, default=200)
-    parser.add_argument("--blas-default", action="store_true", help="keep BLAS's own threading")
     args = parser.parse_args()
-    print(f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', '(library default)')}")
     nominal, real = load_example("seed", "nominal"), load_example("seed", "real")
     noise = Noise(position_mm=0.02, orientation_deg=0.01)
     limits = nominal.joint_limits_deg()

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from core.blas import single_threaded_blas
 from core.frames import rotation_error_rad, transform_from_frame
 from core.jacobian import pose_jacobian
 from core.kinematics import forward_kinematics
@@ -278,6 +279,33 @@ def compensate(
     ------
     CompensationError for caller mistakes, naming the field.
     """
+    with single_threaded_blas():  # batched small solves: BLAS threads only contend
+        return _compensate(
+            calibrated,
+            targets_frames,
+            q_nominal_deg,
+            nominal,
+            tolerance_mm,
+            max_iterations,
+            tolerance_deg,
+            starts,
+            seed,
+            match,
+        )
+
+
+def _compensate(
+    calibrated: RobotModel,
+    targets_frames: np.ndarray | None,
+    q_nominal_deg: np.ndarray | None,
+    nominal: RobotModel | None,
+    tolerance_mm: float,
+    max_iterations: int,
+    tolerance_deg: float,
+    starts: int,
+    seed: int | None,
+    match: str,
+) -> CompensationResult:
     start_time = time.perf_counter()
     warnings: list[str] = []
     if match not in ("auto", "pose", "position"):

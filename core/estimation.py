@@ -41,6 +41,7 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
+from core.blas import single_threaded_blas
 from core.chain import compile_chain
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
 from core.identifiability import Dependency, identify
@@ -395,6 +396,21 @@ def calibrate(
     ------
     EstimationError for caller mistakes, naming the field.
     """
+    with single_threaded_blas():  # small dense problems: BLAS threads only contend
+        return _calibrate(
+            nominal, measurements, parameters, noise, robust, validation, max_iterations
+        )
+
+
+def _calibrate(
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    parameters: Sequence[str] | None,
+    noise: Noise | None,
+    robust: str,
+    validation: MeasurementSet | None,
+    max_iterations: int,
+) -> CalibrationResult:
     start = time.perf_counter()
     _check_inputs(nominal, measurements, robust, max_iterations)
     if validation is not None:
