@@ -294,7 +294,7 @@ def _worker_init(state: dict[str, Any]) -> None:
 
 def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
     """RMS after ``calibrate`` for (campaign, subset) tasks, from the worker's state."""
-    from core.estimation import calibrate
+    from core.estimation import EstimationError, calibrate
     from core.measurement_set import MeasurementSet
 
     out = []
@@ -302,9 +302,13 @@ def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
     for campaign, subset in tasks:
         values = _WORKER["values"][campaign]
         meas = MeasurementSet(q_deg=q[subset], kinds=kinds[subset], values=values[subset])
-        result = calibrate(
-            _WORKER["starts"][campaign], meas, parameters=_WORKER["parameters"], noise=noise
-        )
+        try:
+            result = calibrate(
+                _WORKER["starts"][campaign], meas, parameters=_WORKER["parameters"], noise=noise
+            )
+        except EstimationError:  # a subset that cannot identify the parameters: no figure
+            out.append(math.nan)
+            continue
         out.append(tcp_rms_mm(result.model, q, _WORKER["tcp_real"]))
     return out
 
@@ -455,8 +459,8 @@ def run_study(
         for fit, m in zip(fits, measured, strict=True)
     ]
 
-    n_tasks = len(config.sizes) * (config.draws + 1)
-    bar = tqdm(total=n_tasks, desc="study", unit="subset", disable=not progress, file=sys.stderr)
+    n_fits = len(config.sizes) * (config.draws + 1) * config.repeats
+    bar = tqdm(total=n_fits, desc="study", unit="fit", disable=not progress, file=sys.stderr)
     executor = None
     if config.estimator == "calibrate":
         state = {
@@ -477,27 +481,23 @@ def run_study(
         out = np.empty((len(subsets), config.repeats))
         if executor is not None:
             tasks = [(r, s) for s in subsets for r in range(config.repeats)]
-            chunk = max(1, len(tasks) // (4 * config.workers))
+            chunk = max(1, min(60, len(tasks) // (4 * config.workers)))
             batches = [tasks[i : i + chunk] for i in range(0, len(tasks), chunk)]
             flat: list[float] = []
             for res in executor.map(_calibrate_subsets, batches):
                 flat.extend(res)
-                bar.update(len(res) / config.repeats)
+                bar.update(len(res))
             out[:] = np.array(flat).reshape(len(subsets), config.repeats)
         else:
             for k, s in enumerate(subsets):
                 for r, lin in enumerate(lins):
                     out[k, r] = tcp_rms_mm(gauss_newton_subset(lin, s), q, tcp_real)
-                bar.update(1)
+                bar.update(config.repeats)
         return out
 
     def errors_of(subset: np.ndarray) -> np.ndarray:
         if config.estimator == "calibrate":
-            from core.measurement_set import MeasurementSet
-
-            meas = MeasurementSet(
-                q_deg=q[subset], kinds=kinds[subset], values=measured[0].values[subset]
-            )
+            meas = measured[0].subset(subset)
             model = calibrate(fits[0].model, meas, parameters=parameters, noise=noise).model
         else:
             model = gauss_newton_subset(lins[0], subset)
@@ -506,6 +506,7 @@ def run_study(
     def metrics(subsets: np.ndarray) -> SubsetMetrics:
         figs = np.array([_subset_figures(E, E_w, ep.row_pose, J_eval, s) for s in subsets])
         rms = actual_rms(subsets)
+        rms[~np.isfinite(figs[:, 1])] = np.nan  # rank-deficient subsets have no figure
         return SubsetMetrics(
             poses=subsets,
             o1=figs[:, 0],
@@ -520,6 +521,7 @@ def run_study(
         for size in config.sizes:
             subsets = _random_subsets(n_pool, size, config.draws, rng)
             rand = metrics(subsets)
+            bar.set_postfix_str(f"selecting {size} poses")
             sel = select_poses(
                 nominal,
                 q,
@@ -532,6 +534,7 @@ def run_study(
                 time_limit_s=config.selection_time_limit_s,
                 seed=config.seed,
             )
+            bar.set_postfix_str("")
             chosen = np.sort(np.asarray(sel.selected, dtype=int))[None, :]
             selected = metrics(chosen)
             bound = sel.bound
