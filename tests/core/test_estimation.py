@@ -269,3 +269,31 @@ def test_iteration_limit_is_a_result_not_an_error(jig):
     res = calibrate(NOMINAL, ms, noise=NOISE, max_iterations=1)
     assert not res.converged and res.status == "max_iterations"
     assert res.iterations >= 1 and res.elapsed_s > 0
+
+
+def test_residual_jacobian_is_the_derivative_of_the_residuals_for_every_kind():
+    # The analytic E used as least_squares' Jacobian against central differences of the
+    # residual rows, away from the nominal point (orientation rows included).
+    from core.estimation import _Problem
+
+    q = _random_q(NOMINAL, 10, seed=30)
+    kinds = ["pose", "position", "x", "y", "z"] * 2
+    ms = simulate_measurements(REAL, q, kinds, NOISE, seed=31)
+    prob = _Problem(NOMINAL, ms, NOISE)
+    names = NOMINAL.parameter_names()
+    values = REAL.parameter_vector(prob.chain.names)
+    analytic = prob.whitened_jacobian(prob.model_for(values), names)
+    theta = values[[prob.index[n] for n in names]]
+    numeric = np.empty_like(analytic)
+    for k in range(len(names)):
+        step = np.zeros_like(theta)
+        step[k] = 1e-6
+        plus = prob._raw(prob.values_for(names, theta + step, values)) / prob.sigma
+        minus = prob._raw(prob.values_for(names, theta - step, values)) / prob.sigma
+        numeric[:, k] = (plus - minus) / 2e-6
+    # Position rows exactly; orientation rows: δφ's derivative equals E's δφ block up to
+    # O(|δφ|) relative (the residuals here are noise-sized, ~1e-4 rad).
+    pos = prob.row_comp < 3
+    scale = np.abs(analytic).max(axis=1, keepdims=True)
+    np.testing.assert_allclose(analytic[pos] / scale[pos], numeric[pos] / scale[pos], atol=1e-9)
+    np.testing.assert_allclose(analytic[~pos] / scale[~pos], numeric[~pos] / scale[~pos], atol=1e-3)
