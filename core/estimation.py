@@ -328,6 +328,12 @@ def _choose_parameters(
         ident = identify(prob.whitened_jacobian(model, names), names)
         if ident.rank == 0:
             raise EstimationError("measurements: these measurements identify no parameter")
+        if ident.rank >= prob.n_rows:
+            raise EstimationError(
+                f"measurements: {len(prob.kinds)} measurements give {prob.n_rows} rows, no more "
+                f"than the {ident.rank} parameters they would identify: the rows, not the poses, "
+                "limit what is identified; add measurements (or give fewer 'parameters')"
+            )
         return list(ident.identifiable), False
     try:
         names = model.check_parameter_names(parameters)

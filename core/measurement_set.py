@@ -49,7 +49,8 @@ class MeasurementSet:
     Attributes
     ----------
     q_deg : array, shape (N, n), joint readings in degrees.
-    kinds : array, shape (N,), each ``"pose" | "position" | "x" | "y" | "z"``.
+    kinds : array, shape (N,), each ``"pose" | "position" | "x" | "y" | "z"`` (a single string
+        is given to every measurement).
     values : array, shape (N, 6), interface units, NaN in the columns a kind does not use
         (module docstring).
     """
@@ -74,7 +75,10 @@ class MeasurementSet:
             raise MeasurementError(
                 f"measurements[{i}].q[{j}]: expected a finite angle, got {q[i, j]}"
             )
-        kinds = np.array([str(k) for k in np.asarray(self.kinds, dtype=object).ravel()])
+        if isinstance(self.kinds, str):  # one kind for every measurement
+            kinds = np.full(n_meas, self.kinds)
+        else:
+            kinds = np.array([str(k) for k in np.asarray(self.kinds, dtype=object).ravel()])
         if kinds.shape != (n_meas,):
             raise MeasurementError(
                 f"measurements.measure: expected {n_meas} kinds (one per measurement), "

@@ -254,6 +254,8 @@ def test_caller_mistakes_raise_estimation_error():
     ms = simulate_measurements(REAL, _random_q(NOMINAL, 5, 1), "x")
     with pytest.raises(EstimationError, match=r"measurements: 5 measurements give 5 rows"):
         calibrate(NOMINAL, ms, parameters=[f"j{i}.theta" for i in range(1, 7)])
+    with pytest.raises(EstimationError, match=r"measurements: 5 measurements give 5 rows, no more"):
+        calibrate(NOMINAL, ms)  # default set: 5 rows would "identify" 5 of the 27
     with pytest.raises(EstimationError, match="robust"):
         calibrate(NOMINAL, ms, robust="tukey")
     with pytest.raises(EstimationError, match="max_iterations"):

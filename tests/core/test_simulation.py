@@ -95,6 +95,8 @@ def test_measurement_set_is_read_only_and_subsets():
     ms = simulate_measurements(REAL, _q(6), ["x", "y", "z", "x", "y", "z"])
     with pytest.raises(ValueError):
         ms.values[0, 0] = 1.0
+    one = MeasurementSet(np.zeros((2, 6)), "x", np.zeros((2, 6)))
+    assert list(one.kinds) == ["x", "x"] and np.isnan(one.values[:, 1:]).all()
     sub = ms.subset([4, 1])
     assert list(sub.kinds) == ["y", "y"]
     np.testing.assert_array_equal(sub.q_deg, ms.q_deg[[4, 1]])
