@@ -1,0 +1,192 @@
+"""Candidate poses for selection: quasi-random joint readings within the joint limits.
+
+Joint readings are drawn from a scrambled Sobol' sequence (``scipy.stats.qmc.Sobol``) over the
+box of joint limits, so that a few thousand candidates cover joint space evenly (lower
+discrepancy than uniform random draws). Optionally only poses whose TCP lies inside an
+axis-aligned box of the base frame (the tracker's or the jig's measuring volume) are kept; draws
+continue until ``count`` poses are found or ``max_draws`` joint readings were tried.
+
+Measurement kinds: one kind for every candidate (``"position"``), a cycle pattern written as a
+string of single coordinates (``"xyz"`` means x, y, z, x, y, z, …; ``"xz"`` alternates x and z),
+or a sequence of kinds that is cycled over the candidates (``["pose", "position"]``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from core.kinematics import tcp_positions
+from core.measurements import KINDS, check_kinds
+from core.robot import RobotModel
+
+#: Default cap on joint readings tried per requested candidate when a TCP box is given.
+DRAWS_PER_CANDIDATE = 200
+#: log2 of the first batch of joint readings drawn while filling a box (then doubling).
+_BATCH_LOG2 = 12
+
+
+@dataclass(frozen=True)
+class CandidateSet:
+    """Generated candidate poses.
+
+    Attributes
+    ----------
+    q_deg : array, shape (N, n), joint readings in degrees, within the joint limits.
+    kinds : array, shape (N,), the measurement kind of each candidate.
+    tcp_mm : array, shape (N, 3), the nominal TCP positions (base frame, mm).
+    requested : the ``count`` asked for.
+    generated : N (less than ``requested`` only when the box rejected too many draws).
+    draws : joint readings drawn in all.
+    warnings : human-readable notes (e.g. fewer candidates than requested).
+    """
+
+    q_deg: np.ndarray
+    kinds: np.ndarray
+    tcp_mm: np.ndarray
+    requested: int
+    generated: int
+    draws: int
+    warnings: tuple[str, ...]
+
+
+def expand_kinds(kinds: str | Sequence[str], n_poses: int, where: str = "measure") -> np.ndarray:
+    """Measurement kinds for ``n_poses`` poses, shape (n_poses,).
+
+    ``kinds`` is one kind (broadcast), a string of single coordinates such as ``"xyz"`` (cycled:
+    x, y, z, x, …), or a non-empty sequence of kinds (cycled over the poses).
+    """
+    if isinstance(kinds, str):
+        if kinds in KINDS:
+            return check_kinds(kinds, n_poses, where)
+        if len(kinds) > 1 and set(kinds) <= {"x", "y", "z"}:
+            return _cycle(list(kinds), n_poses)
+        raise ValueError(
+            f"{where}: unknown measurement kind {kinds!r}; expected one of {list(KINDS)} or a "
+            "cycle of single coordinates such as 'xyz'"
+        )
+    pattern = list(kinds)
+    if not pattern:
+        raise ValueError(f"{where}: expected at least one measurement kind")
+    check_kinds(pattern, len(pattern), where)
+    return _cycle(pattern, n_poses)
+
+
+def _cycle(pattern: list[str], n_poses: int) -> np.ndarray:
+    reps = -(-n_poses // len(pattern))
+    return np.array((pattern * reps)[:n_poses], dtype="<U8")
+
+
+def _check_box(
+    box_min_mm: Sequence[float] | None, box_max_mm: Sequence[float] | None
+) -> tuple[np.ndarray, np.ndarray] | None:
+    if box_min_mm is None and box_max_mm is None:
+        return None
+    if box_min_mm is None or box_max_mm is None:
+        missing = "box.min" if box_min_mm is None else "box.max"
+        raise ValueError(f"{missing}: a box needs both min and max (3 numbers each, mm)")
+    out = []
+    for name, value in (("box.min", box_min_mm), ("box.max", box_max_mm)):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name}: expected 3 numbers (x, y, z in mm)") from None
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name}: expected 3 finite numbers (x, y, z in mm), got {value!r}")
+        out.append(arr)
+    lo, hi = out
+    bad = np.flatnonzero(lo >= hi)
+    if bad.size:
+        axis = "xyz"[bad[0]]
+        raise ValueError(
+            f"box.max: {axis} must be larger than box.min's ({hi[bad[0]]} <= {lo[bad[0]]} mm)"
+        )
+    return lo, hi
+
+
+def generate_candidates(
+    model: RobotModel,
+    count: int,
+    kinds: str | Sequence[str] = "position",
+    seed: int | None = None,
+    box_min_mm: Sequence[float] | None = None,
+    box_max_mm: Sequence[float] | None = None,
+    max_draws: int | None = None,
+) -> CandidateSet:
+    """Quasi-random candidate poses within the joint limits (and optionally a TCP box).
+
+    Parameters
+    ----------
+    model : the robot; its joint limits (degrees, ±180 where unset) bound the draws.
+    count : number of candidates wanted (≥ 1).
+    kinds : measurement kind(s), see :func:`expand_kinds`; assigned in candidate order.
+    seed : seed of the Sobol' scrambling; the same seed gives the same candidates.
+    box_min_mm, box_max_mm : corners (x, y, z in mm, base frame) of the measuring volume; when
+        given, only poses whose nominal TCP lies inside (bounds included) are kept.
+    max_draws : joint readings tried at most when a box is given
+        (default ``DRAWS_PER_CANDIDATE · count``, at least 10,000).
+
+    Returns
+    -------
+    CandidateSet, with ``generated < requested`` and a warning when the box is too restrictive.
+    """
+    if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 1:
+        raise ValueError(f"count: expected a positive integer, got {count!r}")
+    count = int(count)
+    box = _check_box(box_min_mm, box_max_mm)
+    if max_draws is None:
+        max_draws = max(DRAWS_PER_CANDIDATE * count, 10_000)
+    elif isinstance(max_draws, bool) or not isinstance(max_draws, int | np.integer):
+        raise ValueError(f"max_draws: expected a positive integer, got {max_draws!r}")
+    if max_draws < count:
+        raise ValueError(f"max_draws: expected at least count ({count}), got {max_draws}")
+    expand_kinds(kinds, 1)  # validate before drawing
+    limits = model.joint_limits_deg()
+    lo, hi = limits[:, 0], limits[:, 1]
+    rng = np.random.default_rng(seed)
+    sampler = qmc.Sobol(d=model.n_joints, scramble=True, seed=rng)
+    warnings: list[str] = []
+
+    if box is None:
+        unit = sampler.random_base2(max(0, math.ceil(math.log2(count))))[:count]
+        q = qmc.scale(unit, lo, hi)
+        tcp = tcp_positions(model, q)
+        draws = count
+    else:
+        kept_q: list[np.ndarray] = []
+        kept_tcp: list[np.ndarray] = []
+        found = draws = 0
+        while found < count and draws < max_draws:
+            # Doubling keeps the total drawn a power of 2 (Sobol' balance); truncate at the cap.
+            log2 = max(_BATCH_LOG2, (draws.bit_length() - 1) if draws else 0)
+            unit = sampler.random_base2(log2)[: max_draws - draws]
+            batch = unit.shape[0]
+            draws += batch
+            q_b = qmc.scale(unit, lo, hi)
+            tcp_b = tcp_positions(model, q_b)
+            inside = np.all((tcp_b >= box[0]) & (tcp_b <= box[1]), axis=1)
+            kept_q.append(q_b[inside])
+            kept_tcp.append(tcp_b[inside])
+            found += int(inside.sum())
+        q = np.concatenate(kept_q)[:count]
+        tcp = np.concatenate(kept_tcp)[:count]
+        if q.shape[0] < count:
+            warnings.append(
+                f"box: only {q.shape[0]} of {count} candidates have their TCP inside the box "
+                f"after {draws} draws; enlarge the box or raise max_draws"
+            )
+    n = q.shape[0]
+    kinds_arr = expand_kinds(kinds, n) if n else np.empty(0, dtype="<U8")
+    return CandidateSet(
+        q_deg=q,
+        kinds=kinds_arr,
+        tcp_mm=tcp,
+        requested=count,
+        generated=n,
+        draws=draws,
+        warnings=tuple(warnings),
+    )
