@@ -44,7 +44,7 @@ import scipy.stats
 from core.blas import single_threaded_blas
 from core.chain import compile_chain
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
-from core.identifiability import Dependency, identify
+from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import error_propagation
 from core.kinematics import walk_chain
 from core.measurement_set import MeasurementError, MeasurementSet
@@ -357,6 +357,63 @@ def _choose_parameters(
     return names, True
 
 
+def _grown(
+    prob: _Problem, model: RobotModel, names: list[str], ident: Identifiability
+) -> list[str]:
+    """Parameters identifiable at ``model`` that add a direction to the columns of ``names``
+    (tried in the check's order; rank by the same rule as :func:`identify`), so that the
+    parameters already estimated stay estimated."""
+    candidates = [n for n in ident.identifiable if n not in names]
+    cols = names + candidates
+    e = prob.whitened_jacobian(model, cols)
+    kept = list(range(len(names)))
+    rank = identify(e[:, kept], names, ident.rtol).rank
+    added = []
+    for j in range(len(names), len(cols)):
+        trial = identify(e[:, kept + [j]], [cols[i] for i in kept + [j]], ident.rtol).rank
+        if trial > rank:
+            kept.append(j)
+            rank = trial
+            added.append(cols[j])
+    return added
+
+
+def _dependencies(
+    prob: _Problem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
+) -> tuple[tuple[Dependency, ...], list[str]]:
+    """For every parameter not in ``names``: is its column (at ``model``) in the span of the
+    estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
+    dependent ones with their combinations, and the names of the others (held, not dependent)."""
+    all_names = model.parameter_names()
+    others = [n for n in all_names if n not in set(names)]
+    if not others:
+        return (), []
+    e = prob.whitened_jacobian(model, names + others)
+    norms = np.linalg.norm(e, axis=0)
+    norms = np.where(norms > rtol * norms.max(initial=0.0), norms, 0.0)
+    unit = e / np.where(norms > 0, norms, 1.0)
+    k = len(names)
+    coef, *_ = np.linalg.lstsq(unit[:, :k], unit[:, k:], rcond=None)
+    resid = np.linalg.norm(unit[:, k:] - unit[:, :k] @ coef, axis=0)
+    deps, held = [], []
+    for j, name in enumerate(others):
+        if norms[k + j] == 0.0:
+            deps.append(Dependency(name, (), ()))
+        elif resid[j] <= rtol:
+            c = coef[:, j]
+            big = np.flatnonzero(np.abs(c) > 1e-6)
+            deps.append(
+                Dependency(
+                    name,
+                    tuple(names[b] for b in big),
+                    tuple(float(c[b] * norms[k + j] / norms[b]) for b in big),
+                )
+            )
+        else:
+            held.append(name)
+    return tuple(deps), held
+
+
 def measurement_residuals(
     model: RobotModel, measurements: MeasurementSet
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -433,7 +490,6 @@ def _calibrate(
     converged = True
     messages: list[str] = []
     model = nominal
-    ident_at = None
     for refit in range(MAX_REFITS + 1):
         fit = _least_squares(prob, names, theta, base, "linear", 1.0, max_iterations)
         iterations += fit.iterations
@@ -445,15 +501,16 @@ def _calibrate(
             break
         all_names = model.parameter_names()
         ident = identify(prob.whitened_jacobian(model, all_names), all_names)
-        ident_at = (model, ident)
         if ident.rank <= len(names) or refit == MAX_REFITS:
             break
-        grown = [n for n in ident.identifiable if n not in names]
+        grown = _grown(prob, model, names, ident)
+        if not grown:
+            break
         warnings.append(
             f"the measurements identify {ident.rank} parameters at the estimate but {len(names)} "
-            f"at the start; re-fitted with {sorted(grown)} added"
+            f"at the start; re-fitted with {grown} added"
         )
-        names = list(ident.identifiable)
+        names = names + grown
         theta = base[[prob.index[n] for n in names]]
 
     n_rows = prob.n_rows
@@ -533,11 +590,15 @@ def _calibrate(
         warnings.append(
             "as many rows as parameters and no noise given: standard errors cannot be estimated"
         )
-    u, sv, vt = np.linalg.svd(e_w, full_matrices=False)
-    if sv.size == 0 or sv.min() <= sv.max() * 1e-12:
-        warnings.append("the estimate is singular at the solution: standard errors are undefined")
-        sv = np.where(sv > sv.max() * 1e-12, sv, np.inf)
-    cov = s2 * (vt.T / sv**2) @ vt
+    _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
+    if sv.size < len(names) or sv.min() <= sv.max() * 1e-12:
+        warnings.append(
+            "the parameters are not identifiable at the solution (EᵀE singular): standard "
+            "errors and correlations are undefined (NaN)"
+        )
+        cov = np.full((len(names), len(names)), np.nan)
+    else:
+        cov = s2 * (vt.T / sv**2) @ vt
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
@@ -554,19 +615,10 @@ def _calibrate(
             )
         )
 
-    all_names = model.parameter_names()
-    if ident_at is not None and ident_at[0] is model:
-        ident_all = ident_at[1]
-    else:
-        ident_all = identify(prob.whitened_jacobian(model, all_names), all_names)
-    unident = tuple(n for n in all_names if n not in names and n in ident_all.unidentifiable)
-    deps = tuple(d for d in ident_all.dependent if d.name in unident)
-    if fixed:
-        # Parameters neither estimated nor dependent: identifiable but held at nominal.
-        held = [n for n in all_names if n not in names and n not in ident_all.unidentifiable]
-        unident = tuple(n for n in all_names if n in ident_all.unidentifiable and n not in names)
-        if held:
-            warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
+    deps, held = _dependencies(prob, model, names)
+    unident = tuple(d.name for d in deps)
+    if held:  # only possible with an explicit list
+        warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
 
     before_pos, before_ori = prob.per_measurement(prob._raw(prob.values0))
     after_pos, after_ori = prob.per_measurement(raw)

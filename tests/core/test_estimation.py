@@ -74,6 +74,10 @@ def test_jig_calibration_meets_cramer_rao_and_beats_nominal(jig):
     assert len(res.parameters) == 27
     assert {"tool.rx", "tool.ry", "tool.rz", "base.z", "base.rz"} <= set(res.unidentifiable)
     assert set(res.parameters).isdisjoint(res.unidentifiable)
+    assert set(res.parameters) | set(res.unidentifiable) == set(NOMINAL.parameter_names())
+    assert [d.name for d in res.dependencies] == list(res.unidentifiable)
+    j2d = next(d for d in res.dependencies if d.name == "base.z")
+    assert "j1.d" in j2d.combination  # base.z moves with j1.d
     # Residuals at the noise floor after, millimetres before.
     assert res.residuals_before.shape == res.residuals_after.shape == (60,)
     assert res.rms_after_mm < 2 * NOISE.position_mm < res.rms_before_mm / 100
@@ -207,6 +211,7 @@ def test_identified_set_grows_at_the_estimate_and_is_refitted():
     res = calibrate(nominal, ms, noise=NOISE)
     assert "j2.d" in res.parameters and len(res.parameters) == 27
     assert any("re-fitted" in w for w in res.warnings)
+    assert set(res.parameters) | set(res.unidentifiable) == set(nominal.parameter_names())
     q_eval = _random_q(nominal, 500, seed=96)
     err = _tcp_rms(res.model, real, q_eval)
     pred = _cramer_rao(real, ms, list(res.parameters), q_eval)
