@@ -124,10 +124,12 @@ def figure_residual_histograms(
     high_o1: Sequence[float],
     selected_errors_mm: Sequence[np.ndarray] | None = None,
     selected_o1: Sequence[float] | None = None,
+    ylabel: str = "poses",
 ) -> Figure:
     """Per-pose position errors after calibration: lowest- vs highest-O1 subset, per M.
 
-    The seed's Figs. 6–7. Each array holds one error per evaluation pose (mm).
+    The seed's Figs. 6–7. Each array holds the errors at the evaluation poses (mm), e.g. one
+    per pose and measurement campaign.
     """
     k = len(sizes)
     fig = _figure(3.6 * k, 3.2)
@@ -150,7 +152,7 @@ def figure_residual_histograms(
         ax.set_title(f"M = {size} (dashed: RMS)", fontsize=9)
         ax.set_xlabel("|TCP error| after calibration (mm)")
         if j == 0:
-            ax.set_ylabel("poses")
+            ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     return fig

@@ -349,9 +349,9 @@ class SizeResult:
     random : the random subsets.
     selected : the product's selection (K = 1).
     selection : how it was reached: method, status, logdet bound, D-efficiency, elapsed_s, ...
-    low_errors_mm, high_errors_mm : arrays (N,), per pool pose |p_cal − p_real| (first
-        campaign) of the lowest- and the highest-O1 random subset.
-    selected_errors_mm : array (N,), the same for the selected set.
+    low_errors_mm, high_errors_mm : arrays (R·N,), |p_cal − p_real| at every pool pose after
+        each campaign's calibration, of the lowest- and the highest-O1 random subset.
+    selected_errors_mm : array (R·N,), the same for the selected set.
     """
 
     size: int
@@ -496,12 +496,16 @@ def run_study(
         return out
 
     def errors_of(subset: np.ndarray) -> np.ndarray:
-        if config.estimator == "calibrate":
-            meas = measured[0].subset(subset)
-            model = calibrate(fits[0].model, meas, parameters=parameters, noise=noise).model
-        else:
-            model = gauss_newton_subset(lins[0], subset)
-        return np.linalg.norm(tcp_positions(model, q) - tcp_real, axis=1)
+        """Per pose and campaign |p_cal − p_real| (R·N,), mm."""
+        out = []
+        for r in range(config.repeats):
+            if config.estimator == "calibrate":
+                meas = measured[r].subset(subset)
+                model = calibrate(fits[r].model, meas, parameters=parameters, noise=noise).model
+            else:
+                model = gauss_newton_subset(lins[r], subset)
+            out.append(np.linalg.norm(tcp_positions(model, q) - tcp_real, axis=1))
+        return np.concatenate(out)
 
     def metrics(subsets: np.ndarray) -> SubsetMetrics:
         figs = np.array([_subset_figures(E, E_w, ep.row_pose, J_eval, s) for s in subsets])
@@ -740,7 +744,10 @@ def write_outputs(result: StudyResult, folder: str | os.PathLike[str]) -> dict[s
         selected_rms_mm=[float(sr.selected.rms_mm[0]) for sr in result.sizes],
         selected_predicted_rms_mm=[float(sr.selected.predicted_rms_mm[0]) for sr in result.sizes],
         spearman=[(e["spearman_o1_rms"], e["spearman_o1_predicted_rms"]) for e in summary["sizes"]],
-        title=f"{result.robot}: O1 against RMS position error over all {result.pool.n_poses} poses",
+        title=(
+            f"{result.robot}: O1 against the RMS TCP error over all {result.pool.n_poses} poses "
+            f"(actual: over {result.config.repeats} measurement campaigns; predicted: Cramér–Rao)"
+        ),
     )
     plots.save_png(fig, paths["o1_vs_rms"])
     fig = plots.figure_residual_histograms(
@@ -754,6 +761,7 @@ def write_outputs(result: StudyResult, folder: str | os.PathLike[str]) -> dict[s
         high_o1=[float(np.nanmax(sr.random.o1)) for sr in result.sizes],
         selected_errors_mm=[sr.selected_errors_mm for sr in result.sizes],
         selected_o1=[float(sr.selected.o1[0]) for sr in result.sizes],
+        ylabel=f"poses × {result.config.repeats} campaigns",
     )
     plots.save_png(fig, paths["residual_histograms"])
     with open(paths["subsets_csv"], "w", newline="") as fh:
@@ -887,7 +895,8 @@ def run(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as exc:
         print(f"observa study: {exc}", file=sys.stderr)
         return 2
-    result = run_study(nominal, real, config, progress=not args.no_progress)
+    name = args.robot if args.robot in example_names() else nominal.name
+    result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
     paths = write_outputs(result, args.out)
     summary = result.summary()
     _print_summary(summary, paths, sys.stdout.write)

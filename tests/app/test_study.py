@@ -141,7 +141,7 @@ ACCEPTANCE = StudyConfig(
     repeats=3,
     seed=1,
     estimator="gauss-newton",
-    selection_method="exchange",
+    selection_method="auto",
     selection_time_limit_s=20.0,
 )
 
@@ -176,6 +176,11 @@ def test_study_shows_what_the_paper_claims(study):
     assert pool["nominal_rms_mm"] > 10 and pool["rms_all_poses_mm"] < 0.05
     for sr in result.sizes:
         assert np.all(sr.random.rms_mm < 0.2)
+        # Histogram data: every pool pose after every campaign's calibration.
+        for errors in (sr.low_errors_mm, sr.high_errors_mm, sr.selected_errors_mm):
+            assert errors.shape == (3 * 180,) and np.all(errors >= 0)
+        rms_high = np.sqrt(np.mean(sr.high_errors_mm**2))
+        assert rms_high == pytest.approx(sr.random.rms_mm[np.nanargmax(sr.random.o1)], rel=1e-9)
     # More poses, less error (median over the random subsets).
     medians = [e["random_median_rms_mm"] for e in summary["sizes"]]
     assert medians[0] > medians[1] > medians[2]
