@@ -1,0 +1,158 @@
+"""Convex relaxation: certificates checked against exhaustive search, solvers against each other."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.relaxation import (
+    RelaxationError,
+    a_bound,
+    d_bound,
+    e_bound,
+    project_capped_simplex,
+    relax_conic,
+    relax_d_first_order,
+    relaxation,
+    round_largest,
+    solve_conic,
+    whiten,
+)
+
+
+def _blocks(seed: int, n: int = 10, r: int = 3, L: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    U = rng.standard_normal((n, r, L)) * rng.uniform(0.2, 3.0, (n, 1, 1))
+    return U * rng.uniform(0.1, 10.0, L)[None, None, :]  # badly scaled columns
+
+
+def _exhaustive(U: np.ndarray, count: int, required=()) -> tuple[float, float, float]:
+    """Best logdet, best λ_min and best (smallest) tr X⁻¹ over subsets with ``required``."""
+    n = U.shape[0]
+    free = [i for i in range(n) if i not in set(required)]
+    best = (-math.inf, -math.inf, math.inf)
+    for rest in itertools.combinations(free, count - len(required)):
+        idx = list(required) + list(rest)
+        rows = U[idx].reshape(-1, U.shape[2])
+        X = rows.T @ rows
+        sign, ld = np.linalg.slogdet(X)
+        lam = np.linalg.eigvalsh(X)[0]
+        tr = float(np.trace(np.linalg.inv(X))) if sign > 0 and lam > 1e-12 else math.inf
+        best = (max(best[0], ld if sign > 0 else -math.inf), max(best[1], lam), min(best[2], tr))
+    return best
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    r=st.sampled_from([1, 3]),
+    count=st.integers(3, 5),
+    n_req=st.integers(0, 2),
+)
+def test_bounds_hold_against_exhaustive_search(seed, r, count, n_req):
+    L = 3 if r == 1 else 5
+    U = _blocks(seed, n=11, r=r, L=L)
+    required = list(range(n_req))
+    opt_ld, opt_lam, opt_tr = _exhaustive(U, count, required)
+    # Bound (1) holds at ANY positive definite X, not only at the relaxation's optimum.
+    rng = np.random.default_rng(seed)
+    G = rng.standard_normal((L, L))
+    assert d_bound(U, G @ G.T + 0.1 * np.eye(L), count, np.array(required)) >= opt_ld - 1e-9
+    for criterion in ("D", "E", "A"):
+        res = relaxation(U, count, np.array(required), criterion, "conic")
+        assert res.logdet_upper >= opt_ld - 1e-9
+        assert abs(res.z.sum() - count) < 1e-5 and np.all(res.z[required] == 1.0)
+        if criterion == "E":
+            assert res.criterion_bound >= opt_lam * (1 - 1e-9)
+        if criterion == "A":
+            assert res.criterion_bound <= opt_tr * (1 + 1e-9)
+    fo = relaxation(U, count, np.array(required), "D", "frank_wolfe")
+    assert fo.logdet_upper >= opt_ld - 1e-9
+
+
+def test_first_order_and_conic_agree_and_bound_the_relaxed_optimum():
+    U = _blocks(1, n=80, r=3, L=6)
+    con = relaxation(U, 12, np.array([0, 1]), "D", "conic")
+    fo = relaxation(U, 12, np.array([0, 1]), "D", "frank_wolfe")
+    assert con.status == "converged" and fo.status == "converged"
+    # each bound is ≥ the other's relaxed value (both bound the relaxation's optimum)
+    assert fo.logdet_upper >= con.relaxed_logdet - 1e-6
+    assert con.logdet_upper >= fo.relaxed_logdet - 1e-6
+    assert fo.logdet_upper - fo.relaxed_logdet <= 2e-4 * 6 + 1e-9
+    assert abs(fo.logdet_upper - con.logdet_upper) < 5e-3
+
+
+def test_first_order_bound_is_valid_at_every_stop():
+    U = _blocks(2, n=300, r=1, L=4)
+    full = relax_d_first_order(whiten(U, 20)[0], 20)
+    for limit in (0.0, 1e-3):
+        res = relax_d_first_order(whiten(U, 20)[0], 20, time_limit_s=limit)
+        assert res.status == "time_limit"
+        assert res.logdet_upper >= full.relaxed_logdet - 1e-9
+    capped = relax_d_first_order(whiten(U, 20)[0], 20, max_iter=2)
+    assert capped.status in ("iteration_limit", "converged")
+    assert capped.logdet_upper >= full.relaxed_logdet - 1e-9
+
+
+def test_bound_is_tight_at_the_conic_optimum():
+    U = _blocks(3, n=40, r=3, L=5)
+    res = relax_conic(U, 8)
+    assert res.logdet_upper - res.relaxed_logdet < 1e-5
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_projection_onto_capped_simplex_matches_a_qp(seed):
+    rng = np.random.default_rng(seed)
+    y = rng.normal(0, 1.5, 30)
+    total = float(rng.integers(1, 29)) + 0.5
+    z = project_capped_simplex(y, total)
+    v = cp.Variable(30)
+    cp.Problem(cp.Minimize(cp.sum_squares(v - y)), [cp.sum(v) == total, v >= 0, v <= 1]).solve(
+        solver=cp.CLARABEL
+    )
+    assert abs(z.sum() - total) < 1e-9 and z.min() >= 0 and z.max() <= 1
+    assert np.sum((z - y) ** 2) <= np.sum((v.value - y) ** 2) + 1e-9
+    # KKT: z = clip(y − τ, 0, 1) for one τ
+    inner = (z > 0) & (z < 1)
+    tau = float(np.mean((y - z)[inner]))
+    assert np.allclose((y - z)[inner], tau, atol=1e-12)
+    assert np.all(y[z == 0] <= tau + 1e-12) and np.all(y[z == 1] >= 1 + tau - 1e-12)
+
+
+def test_e_and_a_bounds_from_any_weight_are_valid():
+    U = _blocks(4, n=10, r=3, L=4)
+    _, opt_lam, opt_tr = _exhaustive(U, 4)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        G = rng.standard_normal((4, 4))
+        W = G @ G.T
+        assert e_bound(U, W, 4, np.zeros(0, int)) >= opt_lam - 1e-9
+        assert a_bound(U, W + 0.01 * np.eye(4), 4, np.zeros(0, int)) <= opt_tr + 1e-9
+
+
+def test_solver_adapter_rejects_unknown_options_and_maps_failures():
+    x = cp.Variable()
+    with pytest.raises(ValueError, match="'max_iters'"):
+        solve_conic(cp.Problem(cp.Minimize(x), [x >= 1]), options={"max_iters": 5})
+    with pytest.raises(RelaxationError, match="infeasible"):
+        solve_conic(cp.Problem(cp.Minimize(x), [x >= 1, x <= 0]))
+    status, warnings = solve_conic(cp.Problem(cp.Minimize(x), [x >= 1]))
+    assert status == "converged" and warnings == ()
+
+
+def test_singular_candidates_raise_a_relaxation_error():
+    U = np.zeros((6, 1, 3))
+    U[:, 0, 0] = 1.0
+    with pytest.raises(RelaxationError, match="identify"):
+        relaxation(U, 3, np.zeros(0, int), "D", "frank_wolfe")
+
+
+def test_round_largest_keeps_required_first():
+    z = np.array([0.1, 0.9, 0.2, 0.8, 1.0])
+    assert round_largest(z, 3, np.array([0])).tolist() == [0, 4, 1]
