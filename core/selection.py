@@ -558,9 +558,11 @@ class _DState:
         D = np.concatenate(signs)
         XiVt = self.Xinv @ V.T  # (L, k)
         G = np.diag(D) + V @ XiVt  # D⁻¹ = D
-        B = (self.flat @ XiVt).reshape(self.U.shape[0], self.U.shape[1], -1)  # (N, r, k)
-        Ginv = np.linalg.inv(G)
-        self.P = self.P - np.matmul(B @ Ginv, B.transpose(0, 2, 1))
+        # G⁻¹ = Q diag(1/λ) Qᵀ (G is indefinite for a swap): P_ii −= Σ_k (1/λ_k) c_k c_kᵀ,
+        # c = B_i Q, written per matrix entry over all candidates (tiny stacked matmuls are slow).
+        lam, Q = np.linalg.eigh((G + G.T) * 0.5)
+        Cf = (self.flat @ (XiVt @ Q)).reshape(self.U.shape[0], self.U.shape[1], -1)
+        _sub_weighted_outer(self.P, Cf, 1.0 / lam)
         self.X = self.X + V.T @ (D[:, None] * V)
         self.X = (self.X + self.X.T) * 0.5
         self.updates += 1
@@ -573,6 +575,18 @@ class _DState:
         return logdet_spd(self.X)
 
 
+def _sub_weighted_outer(P: np.ndarray, C: np.ndarray, w: np.ndarray) -> None:
+    """In place ``P[n] −= C[n] diag(w) C[n]ᵀ`` for P (N, r, r), C (N, r, k), entry by entry."""
+    r = P.shape[1]
+    Cw = C * w[None, None, :]
+    for a in range(r):
+        for b in range(a, r):
+            v = np.einsum("nk,nk->n", Cw[:, a, :], C[:, b, :])
+            P[:, a, b] -= v
+            if b != a:
+                P[:, b, a] -= v
+
+
 def _greedy_d(
     U: np.ndarray,
     count: int,
@@ -581,7 +595,12 @@ def _greedy_d(
     clock: _Clock,
     delta: float,
 ) -> np.ndarray:
-    """Greedy D: each step adds ``argmax ln det(I + P_ii)`` (determinant lemma), O(N r²L)."""
+    """Greedy D: each step adds ``argmax ln det(I + P_ii)`` (determinant lemma), with every
+    ``P_ii`` updated per pick by a rank-r Woodbury step (O(N r² L)).
+
+    (A lazy variant — stale gains are upper bounds since ln det(δI + Σ_S A_i) is submodular —
+    was measured slower here: one pick lowers many gains at once.)
+    """
     state = _DState(U, np.array(start, dtype=int), delta)
     eye = np.eye(U.shape[1])
     selected = list(start)
@@ -617,9 +636,15 @@ def _pair_gains_d(
     Lc = np.linalg.cholesky(np.linalg.inv(Pi))
     Wt = np.matmul(Lc.transpose(0, 2, 1), U[block] @ state.Xinv)
     Y = (Wt.reshape(-1, L) @ U[out].reshape(-1, L).T).reshape(c, r, m, r)
-    Y = np.ascontiguousarray(Y.transpose(0, 2, 1, 3))
-    T = np.matmul(Y.transpose(0, 1, 3, 2), Y)
-    return logdet_batch(Pi)[:, None] + logdet_batch(eye - Pj[None] + T)
+    S = np.empty((c, m, r, r))
+    S[:] = (eye - Pj)[None]
+    for s_ in range(r):  # S += YᵀY entry by entry over all pairs
+        for t in range(s_, r):
+            v = np.einsum("cam,cam->cm", Y[:, :, :, s_], Y[:, :, :, t])
+            S[:, :, s_, t] += v
+            if t != s_:
+                S[:, :, t, s_] += v
+    return logdet_batch(Pi)[:, None] + logdet_batch(S)
 
 
 def _exchange_d(
@@ -657,14 +682,22 @@ def _exchange_d(
         Pj = state.P[out]
         g = np.where(in_sel, -np.inf, logdet_batch(eye + state.P))
         n_avail = N - sel.size
-        order = np.argsort(-g, kind="stable")[:n_avail]
+        k_short = min(SHORTLIST, n_avail)
+        short = np.argpartition(-g, k_short - 1)[:k_short] if k_short < N else np.arange(N)
+        short = short[np.argsort(-g[short], kind="stable")]
         tol = 1e-9 * max(1.0, abs(state.value()))
         best_pair = None
-        bounds = [0, min(SHORTLIST, n_avail)]
+        order: np.ndarray | None = None
+        bounds = [0, k_short]
         while bounds[-1] < n_avail:
             bounds.append(min(bounds[-1] + chunk, n_avail))
         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-            block = order[lo:hi]
+            if lo == 0:
+                block = short
+            else:
+                if order is None:  # the full pass: every other candidate, best adders first
+                    order = np.argsort(-g, kind="stable")[:n_avail]
+                block = order[lo:hi]
             gains = _pair_gains_d(state, block, out, Pj, eye)
             k = int(np.argmax(gains))
             if gains.flat[k] > tol:
@@ -1022,7 +1055,8 @@ def _relax(
     """The relaxation bound in work coordinates (None, with a warning, if the solver failed).
 
     D: conic when ``conic`` else first-order from the uniform point (``sel`` is not used as a
-    start: the rounding of the relaxation is then the same as ``method="relaxation"``'s). E/A: the D bound by the first-order method, and the criterion's bound by
+    start: the rounding is then the same as ``method="relaxation"``'s). E/A: the D bound by the
+    first-order method, and the criterion's bound by
     the conic solve when N ≤ :data:`CRITERION_CONIC_MAX_N`.
     """
     U = crit.U
