@@ -171,7 +171,7 @@ def _kpis(cal: Mapping[str, Any]) -> str:
     def add(label: str, key: str, unit: str = " mm") -> None:
         v = _num(cal.get(key))
         if v is not None:
-            items.append(f"<div>{_e(label)}<b>{_fmt(v)}{_e(unit)}</b></div>")
+            items.append(f"<div>{_e(label)}<b>{_fmt(v, 4)}{_e(unit)}</b></div>")
 
     add("RMS before", "rms_before_mm")
     add("RMS after", "rms_after_mm")
