@@ -47,9 +47,13 @@ CONIC_MAX_N = 200
 #: Options the conic adapter passes to Clarabel; anything else is rejected by name.
 CLARABEL_OPTIONS = ("max_iter", "time_limit", "tol_gap_abs", "tol_gap_rel", "tol_feas", "verbose")
 #: Default stopping rule of the first-order method: bound − value ≤ this × L.
-FIRST_ORDER_GAP = 2e-4
+FIRST_ORDER_GAP = 4e-5
 #: Default time cap (s) of the first-order method when no time limit is given.
 FIRST_ORDER_TIME_S = 8.0
+#: First-order iterations between full-gradient checkpoints (certificate, new working set).
+FULL_EVERY = 15
+#: Candidates with the largest gradients added to the working set (beyond z > 0 and 2M).
+WORKING_EXTRA = 256
 
 
 class RelaxationError(RuntimeError):
@@ -173,8 +177,13 @@ def project_capped_simplex(y: np.ndarray, total: float, iterations: int = 100) -
     return z
 
 
-def _value_grad(flat: np.ndarray, r: int, z: np.ndarray) -> tuple[float, np.ndarray | None]:
-    """ln det X(z) and g_i = tr(X⁻¹A_i); (−inf, None) when X(z) is not positive definite."""
+def _value_grad(
+    flat: np.ndarray, r: int, z: np.ndarray, cols: np.ndarray | None = None
+) -> tuple[float, np.ndarray | None]:
+    """ln det X(z) and g_i = tr(X⁻¹A_i) for the candidates ``cols`` (default all).
+
+    X is summed over the z > 0 only; (−inf, None) when X(z) is not positive definite.
+    """
     zr = np.repeat(z, r)
     nz = zr > 0
     rows = flat[nz]
@@ -184,21 +193,17 @@ def _value_grad(flat: np.ndarray, r: int, z: np.ndarray) -> tuple[float, np.ndar
     except np.linalg.LinAlgError:
         return -math.inf, None
     f = 2.0 * float(np.sum(np.log(np.diag(c))))
-    Wt = scipy.linalg.solve_triangular(c, flat.T, lower=True, check_finite=False)
+    if cols is None:
+        sub = flat
+    else:
+        sub = flat.reshape(-1, r, flat.shape[1])[cols].reshape(-1, flat.shape[1])
+    Wt = scipy.linalg.solve_triangular(c, sub.T, lower=True, check_finite=False)
     g = np.sum(Wt * Wt, axis=0).reshape(-1, r).sum(axis=1)
     return f, g
 
 
 def _value(flat: np.ndarray, r: int, z: np.ndarray) -> float:
-    zr = np.repeat(z, r)
-    nz = zr > 0
-    rows = flat[nz]
-    X = (rows * zr[nz, None]).T @ rows
-    try:
-        c = np.linalg.cholesky((X + X.T) * 0.5)
-    except np.linalg.LinAlgError:
-        return -math.inf
-    return 2.0 * float(np.sum(np.log(np.diag(c))))
+    return _value_grad(flat, r, z, np.zeros(0, dtype=int))[0]
 
 
 def relax_d_first_order(
@@ -210,15 +215,19 @@ def relax_d_first_order(
     max_iter: int = 5000,
     gap_tol: float | None = None,
 ) -> RelaxationResult:
-    """D relaxation by spectral projected gradient, certified by bound (1) at every iterate.
+    """D relaxation by spectral projected gradient, certified by bound (1).
+
+    Iterates move only the free candidates of a working set (every z > 0 plus the largest
+    gradients, :data:`WORKING_EXTRA` more); every :data:`FULL_EVERY` iterations the gradient of
+    all N candidates gives the certificate (1) and a new working set. The certificate is valid at
+    any iterate, so stopping early (time, iterations) only loosens it.
 
     Parameters
     ----------
     U : blocks (N, r, L); best conditioned when whitened (``(M/N) Σ A_i = I``).
     count : M.
     required : indices fixed at z = 1.
-    z0 : start (default: required at 1, the rest uniform); e.g. a mix of an exchange solution
-        and the uniform point.
+    z0 : start (default: required at 1, the rest uniform).
     time_limit_s : wall-clock cap (default :data:`FIRST_ORDER_TIME_S`).
     max_iter : iteration cap.
     gap_tol : stop when ``min bound − ln det X(z) ≤ gap_tol`` (default ``FIRST_ORDER_GAP · L``).
@@ -226,7 +235,7 @@ def relax_d_first_order(
     Returns
     -------
     RelaxationResult with ``method="frank_wolfe"`` (the certificate is the Frank–Wolfe duality
-    bound, tightened as in (1)); ``logdet_upper`` is the smallest bound over the iterates.
+    bound, tightened as in (1)); ``logdet_upper`` is the smallest bound over the checkpoints.
     """
     start = time.perf_counter()
     N, r, L = U.shape
@@ -235,76 +244,85 @@ def relax_d_first_order(
     required = np.asarray(required, dtype=int)
     fixed = np.zeros(N, dtype=bool)
     fixed[required] = True
-    free = ~fixed
+    free_idx = np.flatnonzero(~fixed)
     m_free = float(count - required.size)
-    n_free = int(free.sum())
     flat = U.reshape(-1, L)
-
-    def project(y: np.ndarray) -> np.ndarray:
-        z = np.ones(N)
-        z[free] = project_capped_simplex(y[free], m_free)
-        return z
-
+    uniform = np.ones(N)
+    uniform[free_idx] = m_free / max(free_idx.size, 1)
     if z0 is None:
-        z = np.ones(N)
-        z[free] = m_free / max(n_free, 1)
+        z = uniform.copy()
     else:
-        z = project(np.asarray(z0, dtype=float))
-    f, g = _value_grad(flat, r, z)
-    if g is None:  # the start is singular: fall back to the uniform point
         z = np.ones(N)
-        z[free] = m_free / max(n_free, 1)
-        f, g = _value_grad(flat, r, z)
-        if g is None:
+        z[free_idx] = project_capped_simplex(np.asarray(z0, dtype=float)[free_idx], m_free)
+    f, g_full = _value_grad(flat, r, z)
+    if g_full is None:  # the start is singular: fall back to the uniform point
+        z = uniform.copy()
+        f, g_full = _value_grad(flat, r, z)
+        if g_full is None:
             raise RelaxationError(
                 "relaxation: the candidates do not identify the parameters (Σ A_i singular)"
             )
 
-    def bound_of(f: float, g: np.ndarray) -> float:
+    def certify(f: float, g: np.ndarray) -> float:
         S = _top_sum(g, count, required)
         return f + L * math.log(S / L)
 
-    best_bound = bound_of(f, g)
-    best_z, best_f = z, f
-    alpha = 1.0 / max(float(np.max(np.abs(g))), 1e-12)
-    history = [f]
+    best_bound = certify(f, g_full)
+    best_z, best_f = z.copy(), f
     status = "iteration_limit"
     it = 0
     while it < max_iter:
-        it += 1
         if best_bound - best_f <= gap_tol:
             status = "converged"
             break
         if time.perf_counter() - start >= limit:
             status = "time_limit"
             break
-        d = project(z + alpha * g) - z
-        slope = float(g @ d)
-        if slope <= 1e-15 * max(1.0, abs(f)):
-            status = "converged"
-            break
-        ref = max(history[-10:])
-        lam = 1.0
-        while True:
-            z_new = z + lam * d
-            f_new = _value(flat, r, z_new)
-            if f_new >= ref + 1e-4 * lam * slope or lam < 1e-10:
+        # working set: the free candidates with z > 0 and the largest gradients
+        gf = g_full[free_idx]
+        extra = min(free_idx.size, WORKING_EXTRA + 2 * count)
+        top = np.argpartition(-gf, extra - 1)[:extra] if extra < free_idx.size else None
+        in_work = z[free_idx] > 0
+        if top is not None:
+            in_work[top] = True
+        else:
+            in_work[:] = True
+        work = free_idx[in_work]
+        total = m_free - float(z[free_idx[~in_work]].sum())  # = m_free (z = 0 outside)
+        g = g_full[work]
+        alpha = 1.0 / max(float(np.max(np.abs(g))), 1e-12)
+        history = [f]
+        for _ in range(FULL_EVERY):
+            it += 1
+            y = z[work] + alpha * g
+            d = project_capped_simplex(y, total) - z[work]
+            slope = float(g @ d)
+            if slope <= 1e-15 * max(1.0, abs(f)):
                 break
-            lam *= 0.5
-        if not math.isfinite(f_new):
-            status = "converged"
-            break
-        f_new, g_new = _value_grad(flat, r, z_new)
-        s, y = z_new - z, g_new - g
-        sy = float(s @ y)
-        alpha = float(s @ s) / -sy if sy < 0 else alpha * 4.0
-        alpha = min(max(alpha, 1e-10), 1e10)
-        z, f, g = z_new, f_new, g_new
-        history.append(f)
-        b = bound_of(f, g)
-        best_bound = min(best_bound, b)
+            ref = max(history[-10:])
+            lam = 1.0
+            while True:
+                z_try = z.copy()
+                z_try[work] += lam * d
+                f_try = _value(flat, r, z_try)
+                if f_try >= ref + 1e-4 * lam * slope or lam < 1e-10:
+                    break
+                lam *= 0.5
+            if not math.isfinite(f_try):
+                break
+            f_new, g_new = _value_grad(flat, r, z_try, work)
+            s_, y_ = z_try[work] - z[work], g_new - g
+            sy = float(s_ @ y_)
+            alpha = float(s_ @ s_) / -sy if sy < 0 else alpha * 4.0
+            alpha = min(max(alpha, 1e-10), 1e10)
+            z, f, g = z_try, f_new, g_new
+            history.append(f)
+            if it >= max_iter or time.perf_counter() - start >= limit:
+                break
+        f, g_full = _value_grad(flat, r, z)
+        best_bound = min(best_bound, certify(f, g_full))
         if f > best_f:
-            best_z, best_f = z, f
+            best_z, best_f = z.copy(), f
     return RelaxationResult(
         z=best_z,
         logdet_upper=best_bound,
