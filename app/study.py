@@ -794,15 +794,47 @@ def write_outputs(result: StudyResult, folder: str | os.PathLike[str]) -> dict[s
 # --------------------------------------------------------------------------------------------
 
 
-def _load_model(spec: str, variant: str) -> RobotModel:
-    """An example name (``seed``, ...) with ``variant``, or a JSON file: a Robot, or
-    ``{"nominal": Robot, "real": Robot}``."""
+#: ``--robot stored:<id>`` / ``--real stored:<id>``: a robot stored in the service.
+STORED_PREFIX = "stored:"
+
+
+def _stored_robot(robot_id: str, database_url: str | None) -> RobotModel:
+    """A robot of the service's store (``POST /v1/robots``, or a calibrated model's
+    ``robot_id``), read from ``database_url`` (default: the service's own setting)."""
+    from sqlalchemy.engine import make_url
+
+    from app.db import Store
+
+    if database_url is None:
+        from app.settings import Settings
+
+        database_url = Settings.from_env().database_url
+    url = make_url(database_url)
+    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
+        if not Path(url.database).is_file():  # never create an empty store by reading one
+            raise ValueError(f"robot: no service store at {url.database}")
+    store = Store.open(database_url)
+    try:
+        stored = store.get_robot(robot_id)
+    finally:
+        store.close()
+    if stored is None:
+        raise ValueError(f"robot: no robot with id {robot_id!r} in the store")
+    return RobotModel.from_dict(stored["robot"])
+
+
+def _load_model(spec: str, variant: str, database_url: str | None = None) -> RobotModel:
+    """An example name (``seed``, ...) with ``variant``; ``stored:<id>``, a robot of the
+    service's store; or a JSON file: a Robot, or ``{"nominal": Robot, "real": Robot}``."""
     if spec in example_names():
         return load_example(spec, variant)
+    if spec.startswith(STORED_PREFIX):
+        return _stored_robot(spec[len(STORED_PREFIX) :], database_url)
     path = Path(spec)
     if not path.is_file():
         raise ValueError(
-            f"robot: {spec!r} is neither an example ({', '.join(example_names())}) nor a JSON file"
+            f"robot: {spec!r} is neither an example ({', '.join(example_names())}), "
+            f"nor {STORED_PREFIX}<id>, nor a JSON file"
         )
     data = json.loads(path.read_text())
     if isinstance(data, dict) and "nominal" in data and "real" in data:
@@ -816,14 +848,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot",
         default="seed",
-        help="nominal model: an example name (seed, puma560, ur10) or a Robot JSON file, or a "
-        'JSON file {"nominal": Robot, "real": Robot} (default: seed)',
+        help="nominal model: an example name (seed, puma560, ur10), stored:<id> (a robot in the "
+        'service\'s store), a Robot JSON file, or a JSON file {"nominal": Robot, "real": Robot} '
+        "(default: seed)",
     )
     parser.add_argument(
         "--real",
         default=None,
-        help="the real robot the measurements come from: an example name or a Robot JSON file "
-        "(default: the example's 'real' variant, or the file's \"real\" entry)",
+        help="the real robot the measurements come from: an example name, stored:<id> (e.g. "
+        "the calibrated model a calibration stored) or a Robot JSON file (default: the "
+        "example's 'real' variant, or the file's \"real\" entry)",
+    )
+    parser.add_argument(
+        "--database-url",
+        default=None,
+        help="the service's store for stored:<id> (default: OBSERVA_DATABASE_URL or the "
+        "service's default SQLite file)",
     )
     parser.add_argument("--out", default="study-out", help="output folder (default: study-out)")
     parser.add_argument(
@@ -869,14 +909,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the study from parsed arguments; print where the outputs are. Exit code."""
     try:
-        nominal = _load_model(args.robot, "nominal")
+        nominal = _load_model(args.robot, "nominal", args.database_url)
         if args.real is not None:
-            real = _load_model(args.real, "real")
+            real = _load_model(args.real, "real", args.database_url)
         elif args.robot in example_names() or _is_pair_file(args.robot):
             real = _load_model(args.robot, "real")
         else:
             raise ValueError(
-                "real: a single Robot JSON file needs --real (the robot the measurements come from)"
+                "real: a single Robot (JSON file or stored) needs --real, the robot the "
+                "measurements come from (e.g. stored:<robot_id of a calibration>)"
             )
         config = StudyConfig(
             sizes=tuple(args.sizes),

@@ -279,3 +279,34 @@ def test_command_line(tmp_path, capsys):
     assert code == 0
     assert main(["--robot", "nope", "--no-progress"]) == 2
     assert "neither an example" in capsys.readouterr().err
+
+
+def test_command_line_with_stored_robots(tmp_path, capsys):
+    """stored:<id> reads robots from the service's store (e.g. a calibrated model)."""
+    from app.db import Store
+
+    url = f"sqlite:///{tmp_path / 'store.db'}"
+    store = Store.open(url)
+    try:
+        nominal_id = store.put_robot(NOMINAL.to_dict())
+        real_id = store.put_robot(REAL.to_dict())
+    finally:
+        store.close()
+    args = ["--sizes", "40", "--draws", "10", "--repeats", "1", "--estimator", "gauss-newton",
+            "--selection-method", "exchange", "--no-progress", "--database-url", url]  # fmt: skip
+    out = tmp_path / "out"
+    code = main(
+        ["--robot", f"stored:{nominal_id}", "--real", f"stored:{real_id}", "--out", str(out)] + args
+    )
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["pool"]["nominal_rms_mm"] > 10  # the real robot is the stored "real" one
+    assert main(["--robot", f"stored:{nominal_id}", "--out", str(out)] + args) == 2
+    assert "needs --real" in capsys.readouterr().err
+    assert main(["--robot", "stored:nope", "--real", "seed", "--out", str(out)] + args) == 2
+    assert "no robot with id 'nope'" in capsys.readouterr().err
+    missing = f"sqlite:///{tmp_path / 'missing.db'}"
+    bad = args[:-1] + [missing]
+    assert main(["--robot", "stored:x", "--real", "seed", "--out", str(out)] + bad) == 2
+    assert "no service store" in capsys.readouterr().err
+    assert not (tmp_path / "missing.db").exists()
