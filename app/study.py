@@ -29,11 +29,12 @@ Estimators
 ``estimator="calibrate"`` (the default) calls ``core.estimation.calibrate`` for every subset and
 campaign, in a process pool of ``workers``, started at that campaign's all-pool estimate (the
 least-squares optimum does not depend on the start; it saves iterations). ``"gauss-newton"`` is
-a fast path (~50× faster) for large runs: one Gauss–Newton step from the campaign's all-pool
-estimate θ*, ``θ_S = θ* + argmin_Δ ‖r*_S − E*_S Δ‖`` with E* and r* the whitened Jacobian and
-residuals at θ* restricted to the subset's rows. θ* is within noise of every subset's optimum,
-so the step's error is second order in that distance; ``tests/app/test_study.py`` checks it
-against ``calibrate`` subset by subset (RMS within a few per cent).
+a fast path for large runs (9 s instead of about a minute for the default run): one
+Gauss–Newton step from the campaign's all-pool estimate θ*, ``θ_S = θ* + argmin_Δ ‖r*_S −
+E*_S Δ‖`` with E* and r* the whitened Jacobian and residuals at θ* restricted to the subset's
+rows. θ* is within noise of every subset's optimum, so the step's error is second order in that
+distance; ``tests/app/test_study.py`` checks it against ``calibrate`` subset by subset (RMS
+within 3 %).
 """
 
 from __future__ import annotations
