@@ -5,6 +5,7 @@
   and :class:`InputError` → 422 in the same shape, the message naming the field;
 * unknown ids → 404, a taken id → 409, a missing or wrong API key → 401, a body over the
   limit → 413 (``{"detail": "..."}``);
+* a crashed engine worker → 503 (the pool restarts; retry);
 * anything else is a bug: 500 with a generic message, logged with its traceback.
 """
 
@@ -21,6 +22,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from app.db import ConflictError
+from app.runner import EngineUnavailableError
 
 logger = logging.getLogger("observa")
 
@@ -32,6 +34,9 @@ class InputError(ValueError):
         super().__init__(msg)
         self.loc = tuple(loc)
         self.msg = msg
+
+    def __reduce__(self) -> tuple[type, tuple[tuple[str | int, ...], str]]:
+        return (type(self), (self.loc, self.msg))  # picklable across engine worker processes
 
 
 class NotFoundError(LookupError):
@@ -96,6 +101,10 @@ async def _conflict(_request: Request, exc: ConflictError) -> JSONResponse:
     return JSONResponse({"detail": str(exc)}, status_code=409)
 
 
+async def _unavailable(_request: Request, exc: EngineUnavailableError) -> JSONResponse:
+    return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "1"})
+
+
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     logger.exception("unhandled error on %s %s", request.method, request.url.path, exc_info=exc)
     return JSONResponse({"detail": "internal error; the service log has the details"}, 500)
@@ -108,4 +117,5 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(ConflictError, _conflict)
     app.add_exception_handler(ValueError, _value)
     app.add_exception_handler(NotFoundError, _not_found)
+    app.add_exception_handler(EngineUnavailableError, _unavailable)
     app.add_exception_handler(Exception, _unexpected)

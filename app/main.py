@@ -61,10 +61,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await in_thread(seed_store, store)
         app.state.settings = active
         app.state.store = store
-        app.state.runner = EngineRunner(active.engine_threads, app.state.metrics)
+        runner = EngineRunner(
+            active.engine_workers, app.state.metrics, processes=active.engine_processes
+        )
+        runner.start()
+        app.state.runner = runner
         try:
             yield
         finally:
+            runner.close()
             store.close()
 
     app = FastAPI(

@@ -1,11 +1,22 @@
-"""Engine calls off the event loop: a worker thread, at most ``engine_threads`` at once, each
-timed into the ``observa_engine_duration_seconds`` histogram."""
+"""Engine calls off the event loop, timed into ``observa_engine_duration_seconds``.
+
+By default the engine runs in a pool of worker *processes* (``OBSERVA_ENGINE_WORKERS``, spawn
+start method), so CPU-bound selections never hold the event loop's GIL and ``/healthz`` answers
+in milliseconds under load. With ``OBSERVA_ENGINE_PROCESSES=0`` it runs in worker threads of the
+server process instead (at most ``OBSERVA_ENGINE_WORKERS`` at once), which starts faster (tests).
+Functions handed to the runner must be importable module-level functions with picklable
+arguments and results (core's frozen dataclasses and numpy arrays are).
+"""
 
 from __future__ import annotations
 
+import asyncio
 import functools
+import multiprocessing
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 import anyio.to_thread
@@ -16,20 +27,62 @@ from app.metrics import Metrics
 T = TypeVar("T")
 
 
-class EngineRunner:
-    """Runs CPU-bound engine work in threads so ``/healthz`` keeps answering meanwhile."""
+class EngineUnavailableError(RuntimeError):
+    """A worker process died (e.g. killed for memory); the pool was restarted: retry (503)."""
 
-    def __init__(self, threads: int, metrics: Metrics) -> None:
-        self.limiter = CapacityLimiter(threads)
+
+def warm_up() -> bool:
+    """Import the engine in a worker process (numpy, scipy, cvxpy) before the first request."""
+    import core.estimation  # noqa: F401
+    import core.relaxation  # noqa: F401
+    import core.selection  # noqa: F401
+
+    return True
+
+
+class EngineRunner:
+    """Runs CPU-bound engine work in worker processes (default) or threads."""
+
+    def __init__(self, workers: int, metrics: Metrics, processes: bool = True) -> None:
+        self.workers = workers
         self.metrics = metrics
+        self.processes = processes
+        self.limiter = CapacityLimiter(workers)
+        self._pool: ProcessPoolExecutor | None = None
+
+    def start(self) -> None:
+        """Create the process pool and start importing the engine in every worker."""
+        if self.processes and self._pool is None:
+            self._pool = self._new_pool()
+            for _ in range(self.workers):
+                self._pool.submit(warm_up)
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def close(self) -> None:
+        """Stop the worker processes (pending work is cancelled)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
 
     async def run(self, operation: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-        """``fn(*args, **kwargs)`` in a worker thread; a ``ValueError`` propagates (→ 422)."""
+        """``fn(*args, **kwargs)`` off the event loop; a ``ValueError`` propagates (→ 422)."""
+        call = functools.partial(fn, *args, **kwargs)
         start = time.perf_counter()
         try:
-            return await anyio.to_thread.run_sync(
-                functools.partial(fn, *args, **kwargs), limiter=self.limiter
-            )
+            if self._pool is not None:
+                pool = self._pool
+                try:
+                    return await asyncio.get_running_loop().run_in_executor(pool, call)
+                except BrokenProcessPool:
+                    if self._pool is pool:
+                        self._pool = self._new_pool()
+                    raise EngineUnavailableError(
+                        "an engine worker stopped unexpectedly; the workers were restarted,"
+                        " please retry"
+                    ) from None
+            return await anyio.to_thread.run_sync(call, limiter=self.limiter)
         except ValueError:
             self.metrics.engine_errors.labels(operation).inc()
             raise

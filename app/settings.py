@@ -50,6 +50,18 @@ def _float(env: Mapping[str, str], name: str, default: float) -> float:
     return value
 
 
+def _bool(env: Mapping[str, str], name: str, default: bool) -> bool:
+    raw = env.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    value = raw.strip().lower()
+    if value in ("1", "true", "yes", "on"):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    raise SettingsError(f"{name}: expected 1/0 (true/false), got {raw!r}")
+
+
 @dataclass(frozen=True)
 class Settings:
     """The service's configuration.
@@ -65,7 +77,10 @@ class Settings:
         (``OBSERVA_MAX_CANDIDATES``).
     max_time_limit_s : upper bound and default of a selection's ``time_limit_s``, seconds
         (``OBSERVA_MAX_TIME_LIMIT_S``).
-    engine_threads : engine calls running at once; more wait (``OBSERVA_ENGINE_THREADS``).
+    engine_workers : engine calls running at once, each in its own worker; more wait
+        (``OBSERVA_ENGINE_WORKERS``; default 2).
+    engine_processes : run the engine in worker processes (``OBSERVA_ENGINE_PROCESSES=1``, the
+        default: the event loop stays responsive) or in threads of the server process (``0``).
     cors_origins : origins allowed by CORS, comma-separated (``OBSERVA_CORS_ORIGINS``); empty
         (the default) sends no CORS headers, so browsers on other origins are refused.
     """
@@ -75,7 +90,8 @@ class Settings:
     max_body_bytes: int = 16 * 1024 * 1024
     max_candidates: int = 20_000
     max_time_limit_s: float = 120.0
-    engine_threads: int = 2
+    engine_workers: int = 2
+    engine_processes: bool = True
     cors_origins: tuple[str, ...] = field(default_factory=tuple)
 
     @classmethod
@@ -91,7 +107,8 @@ class Settings:
             max_body_bytes=_int(env, "OBSERVA_MAX_BODY_BYTES", cls.max_body_bytes),
             max_candidates=_int(env, "OBSERVA_MAX_CANDIDATES", cls.max_candidates),
             max_time_limit_s=_float(env, "OBSERVA_MAX_TIME_LIMIT_S", cls.max_time_limit_s),
-            engine_threads=_int(env, "OBSERVA_ENGINE_THREADS", cls.engine_threads),
+            engine_workers=_int(env, "OBSERVA_ENGINE_WORKERS", cls.engine_workers),
+            engine_processes=_bool(env, "OBSERVA_ENGINE_PROCESSES", cls.engine_processes),
             cors_origins=origins,
         )
 

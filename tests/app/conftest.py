@@ -23,10 +23,14 @@ def db_url(tmp_path: Path) -> str:
 
 @pytest.fixture
 def make_client(db_url: str) -> Iterator[Callable[..., TestClient]]:
-    """``make_client(**settings)``: a started client on the test's SQLite file."""
+    """``make_client(**settings)``: a started client on the test's SQLite file.
+
+    The engine runs in threads here (fast start); ``test_runner.py`` covers worker processes.
+    """
     opened: list[TestClient] = []
 
     def make(**overrides: object) -> TestClient:
+        overrides.setdefault("engine_processes", False)
         settings = Settings(database_url=str(overrides.pop("database_url", db_url)), **overrides)
         client = TestClient(create_app(settings))
         client.__enter__()

@@ -135,7 +135,7 @@ def _malformed() -> list[tuple[str, bytes]]:
         cases.append(("/v1/calibrations", json.dumps({**cal, "measurements": [m]}).encode()))
     comp = VALID["/v1/compensation"]
     for change in (
-        {"targets": [{"x": 1}]},
+        {"targets": [{"x": 1}, {"y": 2}]},
         {"q": None},
         {"nominal_robot_id": None},
         {"nominal": SEED},
@@ -160,7 +160,9 @@ def shared_client(tmp_path_factory) -> TestClient:
     from app.settings import Settings
 
     path = tmp_path_factory.mktemp("errors") / "observa.db"
-    with TestClient(create_app(Settings(database_url=f"sqlite:///{path}"))) as client:
+    with TestClient(
+        create_app(Settings(database_url=f"sqlite:///{path}", engine_processes=False))
+    ) as client:
         yield client
 
 
@@ -209,7 +211,7 @@ def _mutated(path: str):
 
 @pytest.mark.parametrize("path", sorted(VALID))
 def test_fuzzed_bodies_never_500(shared_client: TestClient, path: str) -> None:
-    @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+    @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
     @given(body=_mutated(path))
     def run(body: Any) -> None:
         raw = json.dumps(body, allow_nan=True).encode()

@@ -115,7 +115,8 @@ def test_every_field_is_described() -> None:
 
 
 @pytest.mark.parametrize("path,schema", sorted(EXAMPLES.items()))
-def test_worked_examples_are_accepted(client, path: str, schema: str) -> None:
+def test_worked_examples_are_accepted(make_client, path: str, schema: str) -> None:
+    client = make_client(max_time_limit_s=1.0)
     doc = client.app.openapi()
     example = doc["components"]["schemas"][schema]["examples"][0]
     r = client.post(path, json=example)

@@ -25,13 +25,14 @@ def test_every_variable_is_read() -> None:
             "OBSERVA_MAX_BODY_BYTES": "1000",
             "OBSERVA_MAX_CANDIDATES": "50",
             "OBSERVA_MAX_TIME_LIMIT_S": "2.5",
-            "OBSERVA_ENGINE_THREADS": "3",
+            "OBSERVA_ENGINE_WORKERS": "3",
+            "OBSERVA_ENGINE_PROCESSES": "0",
             "OBSERVA_CORS_ORIGINS": "https://a.example, https://b.example",
         }
     )
     assert s.database_url.startswith("postgresql+psycopg://")
     assert (s.api_key, s.max_body_bytes, s.max_candidates) == ("k", 1000, 50)
-    assert (s.max_time_limit_s, s.engine_threads) == (2.5, 3)
+    assert (s.max_time_limit_s, s.engine_workers, s.engine_processes) == (2.5, 3, False)
     assert s.cors_origins == ("https://a.example", "https://b.example")
 
 
@@ -42,7 +43,8 @@ def test_every_variable_is_read() -> None:
         ("OBSERVA_MAX_BODY_BYTES", "0"),
         ("OBSERVA_MAX_CANDIDATES", "-5"),
         ("OBSERVA_MAX_TIME_LIMIT_S", "nan"),
-        ("OBSERVA_ENGINE_THREADS", "1.5"),
+        ("OBSERVA_ENGINE_WORKERS", "1.5"),
+        ("OBSERVA_ENGINE_PROCESSES", "maybe"),
     ],
 )
 def test_bad_values_name_the_variable(name: str, value: str) -> None:
@@ -72,6 +74,7 @@ def test_module_app_reads_env_in_lifespan(monkeypatch, tmp_path) -> None:
 
     get_settings.cache_clear()
     monkeypatch.setenv("OBSERVA_DATABASE_URL", f"sqlite:///{tmp_path / 'env.db'}")
+    monkeypatch.setenv("OBSERVA_ENGINE_PROCESSES", "0")
     try:
         with TestClient(app) as client:
             assert client.get("/v1/robots/seed").status_code == 200
