@@ -68,7 +68,9 @@ STATUSES = ("converged", "time_limit", "iteration_limit")
 #: Regularization δ of X (work coordinates, where an average M-design has X ≈ I).
 REGULARIZATION = 1e-7
 #: Default number of perturbation restarts of ``auto``.
-DEFAULT_RESTARTS = 12
+DEFAULT_RESTARTS = 48
+#: Candidates beyond the selection and the relaxation's support in the restarts' pool (+ 4M).
+POOL_EXTRA = 200
 #: Largest N for which ``auto`` also runs the conic (cvxpy + Clarabel) certificate.
 AUTO_CONIC_MAX_N = 60
 #: Largest N for which the E and A relaxations are solved (conic only).
@@ -975,18 +977,29 @@ def select_poses(
                     swaps += guided.swaps
                     if guided.value > crit.value(crit.base(sel)) + crit.tolerance(guided.value):
                         sel = guided.selected
-            sel, k, s = _perturbation_restarts(
-                crit,
-                sel,
+            z = None if bound_w is None else bound_w.z
+            pool = _restart_pool(crit, sel, z, count)
+            sub = _CRITERION_CLASSES[criterion](crit.U[pool], crit.delta)
+            where = np.full(N, -1)
+            where[pool] = np.arange(pool.size)
+            sel_sub, k, s = _perturbation_restarts(
+                sub,
+                where[sel],
                 req.size,
                 count,
                 restarts,
                 clock,
                 rng,
-                None if bound_w is None else bound_w.z,
+                None if z is None else z[pool],
             )
             n_restarts += k
             swaps += s
+            if pool.size < N and not clock.over():  # polish over all candidates
+                final = exchange(crit, pool[sel_sub], req.size, clock)
+                swaps += final.swaps
+                sel = final.selected
+            else:
+                sel = pool[sel_sub]
     if clock.hit:
         status = "time_limit"
     sel = np.concatenate([req, np.array([i for i in sel if i not in set(req.tolist())], int)])
@@ -1097,6 +1110,25 @@ def _relax(
     if res.status == "time_limit":
         warnings.append("relaxation: stopped at the time limit; its bound is valid but looser")
     return res
+
+
+def _restart_pool(
+    crit: _Criterion, sel: np.ndarray, z: np.ndarray | None, count: int
+) -> np.ndarray:
+    """Candidates the restarts search over (sorted): the selection, the relaxation's support
+    (z > 1e-6) and the :data:`POOL_EXTRA` + 4M largest leverages ``tr(X_S⁻¹A_i)``.
+
+    Restarts on this pool are cheap; the best result is polished over all candidates after.
+    """
+    N = crit.U.shape[0]
+    keep = np.zeros(N, dtype=bool)
+    keep[sel] = True
+    if z is not None:
+        keep |= z > 1e-6
+    t, _ = _DCriterion(crit.U, crit.delta).first_order(_DCriterion(crit.U, crit.delta).base(sel))
+    k = min(N, POOL_EXTRA + 4 * count)
+    keep[np.argpartition(-t, k - 1)[:k] if k < N else np.arange(N)] = True
+    return np.flatnonzero(keep)
 
 
 def _perturbation_restarts(
