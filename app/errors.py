@@ -51,7 +51,9 @@ def at(*loc: str | int) -> Iterator[None]:
     except InputError:
         raise
     except ValueError as exc:
-        raise InputError(("body", *loc), str(exc)) from exc
+        field = getattr(exc, "field", None)
+        where = loc if loc or not isinstance(field, str) else (field,)
+        raise InputError(("body", *where), str(exc)) from exc
 
 
 def _clean(value: Any) -> Any:

@@ -27,6 +27,35 @@ from app.metrics import Metrics
 T = TypeVar("T")
 
 
+class EngineValueError(ValueError):
+    """A core input error re-raised in a plain, picklable form (worker processes send it back).
+
+    ``field`` is the request field at fault when the core error names one (e.g. core's
+    ``IdentifiabilityError.field``), else None.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
+
+    def __reduce__(self) -> tuple[type, tuple[str, str | None]]:
+        return (type(self), (str(self), self.field))
+
+
+def guarded(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """``fn(*args, **kwargs)``, with any ``ValueError`` but the app's own turned into
+    :class:`EngineValueError` (core errors may carry unpicklable state)."""
+    from app.errors import InputError
+
+    try:
+        return fn(*args, **kwargs)
+    except (InputError, EngineValueError):
+        raise
+    except ValueError as exc:
+        field = getattr(exc, "field", None)
+        raise EngineValueError(str(exc), field if isinstance(field, str) else None) from None
+
+
 class EngineUnavailableError(RuntimeError):
     """A worker process died (e.g. killed for memory); the pool was restarted: retry (503)."""
 
@@ -68,7 +97,7 @@ class EngineRunner:
 
     async def run(self, operation: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         """``fn(*args, **kwargs)`` off the event loop; a ``ValueError`` propagates (→ 422)."""
-        call = functools.partial(fn, *args, **kwargs)
+        call = functools.partial(guarded, fn, *args, **kwargs)
         start = time.perf_counter()
         try:
             if self._pool is not None:

@@ -27,5 +27,5 @@ async def evaluate(
     _ids, q, kinds = pose_arrays(model, body.poses, "poses")
     names = parameter_names(model, body.parameters)
     noise = core_noise(body.noise)
-    with at("poses"):
+    with at():
         return await runner.run("observability", observability, model, q, kinds, names, noise)
