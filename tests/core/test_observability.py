@@ -98,8 +98,9 @@ def test_assess_poses_composes_identify_indices_and_prediction():
 
     q = poses(50, 9)
     noise = Noise(position_mm=0.02)
-    result = assess_poses(SEED, q, ["x", "y", "z"] * 16 + ["x", "y"], noise=noise,
-                          eval_q_deg=poses(100, 10))
+    result = assess_poses(
+        SEED, q, ["x", "y", "z"] * 16 + ["x", "y"], noise=noise, eval_q_deg=poses(100, 10)
+    )
     ep = identified(q, ["x", "y", "z"] * 16 + ["x", "y"], noise)
     assert result.parameters == ep.parameters
     assert math.isclose(result.indices.O1, observability_indices(ep.E, 50).O1, rel_tol=1e-12)
