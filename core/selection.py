@@ -69,6 +69,8 @@ STATUSES = ("converged", "time_limit", "iteration_limit")
 REGULARIZATION = 1e-7
 #: Default number of perturbation restarts of ``auto``.
 DEFAULT_RESTARTS = 48
+#: Default restarts for the E and A criteria (their exchange is slower).
+DEFAULT_RESTARTS_EA = 6
 #: Candidates beyond the selection and the relaxation's support in the restarts' pool (+ 4M).
 POOL_EXTRA = 200
 #: Largest N for which ``auto`` also runs the conic (cvxpy + Clarabel) certificate.
@@ -459,11 +461,13 @@ def exchange(
     clock: _Clock,
     max_swaps: int = MAX_SWAPS,
 ) -> _ExchangeOutcome:
-    """Fedorov exchange: apply the best improving swap until none improves.
+    """Fedorov exchange: apply an improving swap until none improves.
 
-    ``selected[:n_fixed]`` are required and never swapped out. Pairs are screened by the
-    first-order bound ``gain(i, j) ≤ t_i − t_j`` and evaluated exactly in chunks, candidates in
-    descending t, until the bound cannot beat the best exact gain found.
+    ``selected[:n_fixed]`` are required and never swapped out. Candidates are taken in
+    descending first-order score t (32 first, then in chunks); each chunk's pairs with every
+    free selected pose are evaluated exactly and the best swap of the first chunk that improves
+    is applied. The bound ``gain(i, j) ≤ t_i − t_j`` ends the search when no remaining
+    candidate can improve (E: at most :attr:`_ECriterion.exchange_shortlist` candidates).
     """
     if crit.name == "D":
         return _exchange_d(crit.U, selected, n_fixed, clock, crit.delta, max_swaps)
@@ -492,22 +496,25 @@ def exchange(
         cand = np.flatnonzero(mask)
         cand = cand[np.argsort(-t[cand], kind="stable")]
         tol = crit.tolerance(value)
-        best_gain, best_pair = tol, None
+        best_pair = None
         per_pair = crit.L**2 if crit.name == "E" else (2 * r) ** 2
         chunk = max(1, _CHUNK_ELEMENTS // (out.size * per_pair))
+        edges = [0, min(32, cand.size, chunk)]
+        while edges[-1] < cand.size:
+            edges.append(min(edges[-1] + chunk, cand.size))
         evaluated = 0
-        for lo in range(0, cand.size, chunk):
-            block = cand[lo : lo + chunk]
-            if t[block[0]] - t_out_min <= best_gain:
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            block = cand[lo:hi]
+            if t[block[0]] - t_out_min <= tol:  # no remaining pair can improve
                 break
             if crit.name == "E" and evaluated >= _ECriterion.exchange_shortlist:
                 break
             g = crit.pair_gains(X, cache, block, out)
             evaluated += block.size
             k = int(np.argmax(g))
-            if g.flat[k] > best_gain:
-                best_gain = float(g.flat[k])
+            if g.flat[k] > tol:  # the best swap of the first chunk that improves
                 best_pair = (int(block[k // out.size]), int(k % out.size))
+                break
             if clock.over():
                 break
         if best_pair is None:
@@ -917,7 +924,7 @@ def select_poses(
     if method not in METHODS:
         raise SelectionError(f"method: expected one of {list(METHODS)}, got {method!r}")
     if restarts is None:
-        restarts = DEFAULT_RESTARTS
+        restarts = DEFAULT_RESTARTS if criterion == "D" else DEFAULT_RESTARTS_EA
     elif isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
         raise SelectionError(f"restarts: expected a non-negative integer, got {restarts!r}")
     prob = _problem(model, q_deg, kinds, parameters, noise)
