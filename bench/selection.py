@@ -8,7 +8,9 @@ Run from the repository root::
 For each robot, measurement kind (``position``: 3 rows per pose; ``xyz``: one coordinate per
 pose, cycling x, y, z — the seed's jig), N candidates (quasi-random, :mod:`core.candidates`) and
 M, it prints every method's logdet, O1, D-efficiency against the bound B of ``auto`` (the
-first-order relaxation, :mod:`core.relaxation`) and seconds, then the median and best of
+first-order relaxation, :mod:`core.relaxation`) and seconds (wall clock of ``select_poses``
+including the set-up of E and the identifiability; greedy and exchange: the median of
+``--repeat`` runs), then the median and best of
 ``--draws`` random subsets of M candidates. BLAS runs single-threaded unless ``--threads`` is
 given: on 2 shared cores the multi-threaded BLAS was 2–4× slower for these small products.
 """
@@ -32,6 +34,7 @@ _ARGS.add_argument("--draws", type=int, default=1000, help="random subsets per c
 _ARGS.add_argument("--seed", type=int, default=0)
 _ARGS.add_argument("--threads", type=int, default=1, help="BLAS threads")
 _ARGS.add_argument("--criteria", action="store_true", help="also run E and A at N = 1,000")
+_ARGS.add_argument("--repeat", type=int, default=3, help="runs of greedy/exchange (median s)")
 ARGS = _ARGS.parse_args()
 for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, str(ARGS.threads))
@@ -102,9 +105,12 @@ def main() -> None:
 def run_case(model, robot, kinds, cand, n, m, methods, checks) -> None:
     results = {}
     for method in methods:
-        t = time.perf_counter()
-        res = select_poses(model, cand.q_deg, cand.kinds, m, method=method, seed=ARGS.seed)
-        results[method] = (res, time.perf_counter() - t)
+        times = []
+        for _ in range(ARGS.repeat if method in ("greedy", "exchange") else 1):
+            t = time.perf_counter()
+            res = select_poses(model, cand.q_deg, cand.kinds, m, method=method, seed=ARGS.seed)
+            times.append(time.perf_counter() - t)
+        results[method] = (res, float(np.median(times)))
     ref = next((results[k][0] for k in ("auto", "relaxation") if k in results), None)
     bound = ref.bound if ref is not None else None
     L = len(next(iter(results.values()))[0].parameters)
