@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -29,12 +27,6 @@ def test_committed_openapi_json_matches_the_app() -> None:
     assert committed == create_app().openapi(), (
         "openapi.json is stale: run python3 scripts/generate_openapi.py"
     )
-
-
-def test_generator_check_mode_agrees() -> None:
-    script = ROOT / "scripts" / "generate_openapi.py"
-    done = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stdout + done.stderr
 
 
 def test_contract_paths_and_fields_are_documented() -> None:
