@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings as warnings_module
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -362,7 +363,9 @@ def solve_conic(
         opts["time_limit"] = max(float(time_limit_s), 1e-3)
     opts.setdefault("verbose", False)
     try:
-        problem.solve(solver=cp.CLARABEL, accept_unknown=True, **opts)
+        with warnings_module.catch_warnings(record=True) as caught:
+            warnings_module.simplefilter("always")
+            problem.solve(solver=cp.CLARABEL, accept_unknown=True, **opts)
     except cp.error.SolverError as exc:
         raise RelaxationError(
             f"relaxation: Clarabel failed ({exc}); hint: use the first-order method "
@@ -370,6 +373,7 @@ def solve_conic(
         ) from exc
     status = problem.status
     warnings: tuple[str, ...] = ()
+    noted = tuple(f"relaxation: cvxpy: {w.message}" for w in caught)
     if status == cp.OPTIMAL:
         ours = "converged"
     elif status == cp.OPTIMAL_INACCURATE:
@@ -391,7 +395,7 @@ def solve_conic(
         raise RelaxationError("relaxation: unbounded (the blocks are not positive semidefinite?)")
     else:
         raise RelaxationError(f"relaxation: Clarabel returned status {status!r}")
-    return ours, warnings
+    return ours, warnings + tuple(n for n in noted if ours == "converged")
 
 
 def _conic_problem(

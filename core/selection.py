@@ -128,8 +128,8 @@ class SelectionResult:
 
     Attributes
     ----------
-    selected : int array (count,), indices into the candidates (required ones included), in
-        the order they were chosen (required first).
+    selected : int array (count,), indices into the candidates: the required ones first (in
+        the order given), then the others.
     parameters : identified parameter names (the columns of E used), in column order.
     unidentifiable : parameters that the candidates cannot identify (left out).
     criterion : ``"D"``, ``"E"`` or ``"A"``.
@@ -263,25 +263,11 @@ class _DCriterion(_Criterion):
         return logdet_batch(self.eye_r + P)
 
     def first_order(self, X: np.ndarray) -> tuple[np.ndarray, object]:
+        """Leverages ``t_i = tr(X⁻¹A_i)`` (the D exchange itself is :func:`_exchange_d`)."""
         Xinv = inv_spd(X)
         W = self.U @ Xinv
         P = quad_diag(W, self.U)
         return np.trace(P, axis1=1, axis2=2), (W, P)
-
-    def pair_gains(
-        self, X: np.ndarray, cache: object, cand: np.ndarray, out: np.ndarray
-    ) -> np.ndarray:
-        W, P = cache
-        r = self.r
-        Pii = P[cand]
-        K = np.linalg.inv(self.eye_r + Pii)  # (c, r, r)
-        gain_in = logdet_batch(self.eye_r + Pii)  # (c,)
-        Uo = self.U[out].reshape(-1, self.L)  # (m r, L)
-        Pij = (W[cand].reshape(-1, self.L) @ Uo.T).reshape(len(cand), r, len(out), r)
-        Q = np.einsum("cab,cbmt->camt", K, Pij)
-        T = np.einsum("cams,camt->cmst", Pij, Q)
-        schur = self.eye_r - P[out][None] + T
-        return gain_in[:, None] + logdet_batch(schur)
 
 
 class _ACriterion(_Criterion):
@@ -1009,7 +995,8 @@ def select_poses(
                 sel = pool[sel_sub]
     if clock.hit:
         status = "time_limit"
-    sel = np.concatenate([req, np.array([i for i in sel if i not in set(req.tolist())], int)])
+    req_set = set(req.tolist())
+    sel = np.concatenate([req, np.array([i for i in sel if i not in req_set], dtype=int)])
     E_sel = prob.E_rows[np.isin(prob.row_pose, sel)]
     indices = observability_indices(E_sel, count)
     if bound_w is not None:
@@ -1082,7 +1069,8 @@ def _relax(
     U = crit.U
     N = U.shape[0]
     remaining = clock.remaining()
-    limit = min(remaining, FIRST_ORDER_TIME_S) if math.isfinite(remaining) else None
+    # with a time limit, leave half of what remains for the polish and restarts
+    limit = min(0.5 * remaining, FIRST_ORDER_TIME_S) if math.isfinite(remaining) else None
     z0 = None
     try:
         if crit.name == "D" or not conic and N > CRITERION_CONIC_MAX_N:

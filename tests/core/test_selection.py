@@ -262,3 +262,19 @@ def test_criterion_objects_add_gains_match_direct_values():
     gains = crit.add_gains(X, np.arange(4, 30))
     direct = [crit.value(X + U[i].T @ U[i]) - crit.value(X) for i in range(4, 30)]
     assert np.allclose(gains, direct)
+
+
+def test_edge_counts_and_time_limited_relaxation():
+    c = generate_candidates(MODEL, 40, "position", seed=0)
+    full = select_poses(MODEL, c.q_deg, c.kinds, 40)
+    assert sorted(full.selected.tolist()) == list(range(40))
+    assert full.bound is not None and full.bound.logdet_upper == pytest.approx(
+        full.logdet, abs=1e-6
+    )
+    req = list(range(20))
+    fixed = select_poses(MODEL, c.q_deg, c.kinds, 20, required=req, method="exchange")
+    assert fixed.selected.tolist() == req
+    big = generate_candidates(MODEL, 4000, "xyz", seed=1)
+    r = select_poses(MODEL, big.q_deg, big.kinds, 40, method="relaxation", time_limit_s=0.05)
+    assert r.time_limited and r.status == "time_limit" and len(set(r.selected.tolist())) == 40
+    assert r.bound is not None and r.bound.logdet_upper >= r.logdet
