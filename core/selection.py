@@ -38,6 +38,7 @@ identify`); the D work is done in whitened coordinates ``A_i → C⁻¹A_iC⁻�
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -56,6 +57,8 @@ from core.relaxation import (
     FIRST_ORDER_TIME_S,
     RelaxationError,
     RelaxationResult,
+    a_bound,
+    e_bound,
     relaxation,
     round_largest,
 )
@@ -1061,10 +1064,11 @@ def _relax(
 ) -> RelaxationResult | None:
     """The relaxation bound in work coordinates (None, with a warning, if the solver failed).
 
-    D: conic when ``conic`` else first-order from the uniform point (``sel`` is not used as a
-    start: the rounding is then the same as ``method="relaxation"``'s). E/A: the D bound by the
-    first-order method, and the criterion's bound by
-    the conic solve when N ≤ :data:`CRITERION_CONIC_MAX_N`.
+    D: conic when ``conic`` else first-order from the uniform point (so the rounding is the same
+    as ``method="relaxation"``'s). E/A: the D bound by the first-order method; the criterion's
+    bound from the conic solve when N ≤ :data:`CRITERION_CONIC_MAX_N`, and always from the
+    weights ``vvᵀ`` / ``X⁻²`` of X(z) and of the selection ``sel`` (valid for any weight, see
+    :mod:`core.relaxation`), the best of them.
     """
     U = crit.U
     N = U.shape[0]
@@ -1101,6 +1105,26 @@ def _relax(
     except RelaxationError as exc:
         warnings.append(f"{exc} (no bound reported)")
         return None
+    if crit.name != "D":
+        # Bounds from any PSD weight are valid: also try X(z) of the relaxation and X_S of the
+        # current selection, keep the best (E: smallest upper bound, A: largest lower bound).
+        mats = [np.einsum("n,nri,nrj->ij", res.z, U, U)]
+        if sel is not None:
+            mats.append(gram(U, sel))
+        if crit.name == "E":
+            cands = [
+                e_bound(U, np.outer(v[:, 0], v[:, 0]), count, req)
+                for v in (np.linalg.eigh(X)[1] for X in mats)
+            ]
+            if res.criterion_bound is not None:
+                cands.append(res.criterion_bound)
+            value = min(cands)
+        else:
+            cands = [a_bound(U, X, count, req) for X in mats]
+            if res.criterion_bound is not None:
+                cands.append(res.criterion_bound)
+            value = max(cands)
+        res = dataclasses.replace(res, criterion=crit.name, criterion_bound=float(value))
     warnings.extend(res.warnings)
     if res.status == "time_limit":
         warnings.append("relaxation: stopped at the time limit; its bound is valid but looser")
