@@ -11,8 +11,10 @@ feasible). Two solvers:
 * ``conic``: cvxpy + Clarabel (exponential and PSD cones), for small N. All statuses of the
   solver are mapped in one place, :func:`solve_conic`.
 * ``frank_wolfe`` (first-order, any N): spectral projected gradient ascent (Barzilai–Borwein
-  steps, non-monotone Armijo search, projection onto the capped simplex by bisection), certified
-  at every iterate by the Frank–Wolfe duality bound below.
+  steps, non-monotone Armijo search, projection onto the capped simplex by bisection) on a
+  working set of candidates, certified at full-gradient checkpoints by the Frank–Wolfe duality
+  bound below. (Plain Frank–Wolfe steps move one vertex of the capped simplex at a time and
+  converge as O(1/k); projected gradient reaches a gap of 1e-3 in a few hundred iterations.)
 
 Certificates never trust a solver's objective value. For any X ≻ 0 (e.g. X(z) at the solver's
 final z), Fenchel's inequality ``ln det Y ≤ −ln det W − L + tr(WY)`` with ``W = t X⁻¹`` and

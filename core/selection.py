@@ -28,8 +28,11 @@ Algorithms (all vectorized over candidates; blocks padded to r = max r_i with ze
   no swap improves (or the time limit).
 * relaxation (:mod:`core.relaxation`): the convex relaxation over 0 ≤ z ≤ 1, Σz = M gives a
   certified upper bound B on any selection's logdet; the largest z is rounded and polished.
-* auto: greedy → exchange, then the relaxation bound, a relaxation-guided start, and perturbation
-  restarts (drop a random part of S, refill greedily, exchange; keep the best) within the time.
+* auto: greedy → exchange, then the relaxation bound (conic for N ≤ 60, else first-order), a
+  relaxation-guided start (round, exchange), and :data:`DEFAULT_RESTARTS` seeded restarts on a
+  pool (the selection, the relaxation's support, the largest leverages): alternately a
+  perturbation (drop 20 % of S, refill greedily, exchange) and a randomized rounding of z
+  (Gumbel top-M), keeping the best; a final exchange over all candidates polishes it.
 
 Identifiable parameters are computed over all candidates first (:func:`core.identifiability.
 identify`); the D work is done in whitened coordinates ``A_i → C⁻¹A_iC⁻ᵀ`` with
