@@ -154,9 +154,9 @@ def main() -> int:
                         dt = time.perf_counter() - t0
                         with lock:
                             latencies.append(dt)
-                            status = r.json().get("status", "?") if r.status_code == 201 else ""
+                            status = r.json().get("status", "?") if r.status_code == 200 else ""
                             statuses[status] = statuses.get(status, 0) + 1
-                            if r.status_code != 201:
+                            if r.status_code != 200:
                                 errors.append(f"{r.status_code}: {r.text[:200]}")
                     except httpx.HTTPError as exc:
                         with lock:

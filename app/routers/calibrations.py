@@ -196,9 +196,7 @@ async def run_job(
     return out
 
 
-@router.post(
-    "", response_model=CalibrationResponse, status_code=201, summary="Calibrate (JSON body)"
-)
+@router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
 async def create_calibration(
     body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:
@@ -231,7 +229,6 @@ async def create_calibration(
 @router.post(
     "/csv",
     response_model=CalibrationResponse,
-    status_code=201,
     summary="Calibrate (CSV file upload)",
 )
 async def create_calibration_csv(

@@ -25,7 +25,7 @@ def stored_robot(entry: dict) -> StoredRobot:
     )
 
 
-@router.post("", response_model=StoredRobot, status_code=201, summary="Store a robot model")
+@router.post("", response_model=StoredRobot, summary="Store a robot model")
 async def create_robot(body: RobotCreate, store: StoreDep) -> StoredRobot:
     """Validate and store a robot; 409 if the given ``id`` is taken."""
     data = Robot.model_validate(body.model_dump(exclude={"id"})).model_dump(exclude_none=True)

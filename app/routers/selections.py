@@ -71,7 +71,7 @@ def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
     }
 
 
-@router.post("", response_model=SelectionResponse, status_code=201, summary="Select poses")
+@router.post("", response_model=SelectionResponse, summary="Select poses")
 async def create_selection(
     body: SelectionRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:

@@ -15,7 +15,7 @@ def test_noise_free_tracker_data_recover_the_real_robot(client: TestClient) -> N
     poses = candidates(client, 40, "position", seed=5)
     meas = jig_measurements(poses, 0.0, seed=1)
     r = client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": meas})
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     cal = r.json()
     assert cal["converged"] and cal["rms_after_mm"] < 1e-6 < cal["rms_before_mm"]
     real = load_example("seed", "real")
@@ -135,7 +135,7 @@ def test_csv_upload_gives_the_same_calibration_as_json(client: TestClient) -> No
     r = client.post(
         "/v1/calibrations/csv", data=form, files={"file": ("jig.csv", text, "text/csv")}
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     from_csv = r.json()
     from_json = client.post(
         "/v1/calibrations",

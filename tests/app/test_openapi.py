@@ -112,4 +112,4 @@ def test_worked_examples_are_accepted(make_client, path: str, schema: str) -> No
     doc = client.app.openapi()
     example = doc["components"]["schemas"][schema]["examples"][0]
     r = client.post(path, json=example)
-    assert r.status_code in (200, 201), r.text
+    assert r.status_code == 200, r.text

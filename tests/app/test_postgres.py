@@ -61,7 +61,7 @@ def test_results_survive_a_restart_on_postgresql(make_client, postgres_url) -> N
     client = make_client(database_url=postgres_url)
     assert client.get("/readyz").status_code == 200
     robot = load_example("puma560").to_dict()
-    assert client.post("/v1/robots", json={**robot, "id": "pg-robot"}).status_code == 201
+    assert client.post("/v1/robots", json={**robot, "id": "pg-robot"}).status_code == 200
     assert client.post("/v1/robots", json={**robot, "id": "pg-robot"}).status_code == 409
     cands = candidates(client, 60, "pose")
     sel = client.post(

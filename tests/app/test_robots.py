@@ -21,12 +21,12 @@ def test_seed_robot_is_stored_from_the_start(client: TestClient) -> None:
 def test_store_read_and_list(client: TestClient) -> None:
     robot = load_example("puma560").to_dict()
     r = client.post("/v1/robots", json={**robot, "id": "cell-3"})
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     assert r.json()["id"] == "cell-3"
     got = client.get("/v1/robots/cell-3").json()
     assert got["joints"] == robot["joints"] and got["source"] == "user"
     r = client.post("/v1/robots", json=robot)
-    assert r.status_code == 201 and len(r.json()["id"]) == 32
+    assert r.status_code == 200 and len(r.json()["id"]) == 32
     ids = [x["id"] for x in client.get("/v1/robots").json()]
     assert {"cell-3", r.json()["id"]} <= set(ids)
 
@@ -57,7 +57,7 @@ def test_invalid_robots_are_422_naming_the_field(client: TestClient) -> None:
 def test_robots_survive_a_restart(make_client) -> None:
     first = make_client()
     robot = load_example("ur10").to_dict()
-    assert first.post("/v1/robots", json={**robot, "id": "kept"}).status_code == 201
+    assert first.post("/v1/robots", json={**robot, "id": "kept"}).status_code == 200
     second = make_client()
     r = second.get("/v1/robots/kept")
     assert r.status_code == 200 and r.json()["joints"] == robot["joints"]

@@ -17,7 +17,7 @@ def test_worker_processes_serve_selections_and_422s(make_client) -> None:
         "/v1/selections",
         json={"robot_id": "seed", "candidates": cands, "count": 8, "method": "greedy"},
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     # Errors raised in the worker come back as the same 422s.
     r = client.post(
         "/v1/observability",

@@ -76,7 +76,7 @@ def test_body_over_the_limit_is_413(make_client) -> None:
     assert r.status_code == 413 and "2000" in r.json()["detail"]
     assert client.post("/v1/fk", json=FK).status_code == 200
     robot = load_example("seed").to_dict()
-    assert client.post("/v1/robots", json=robot).status_code == 201  # under the limit
+    assert client.post("/v1/robots", json=robot).status_code == 200  # under the limit
 
 
 def test_streamed_body_over_the_limit_is_413(make_client) -> None:

@@ -22,7 +22,7 @@ def test_selection_is_consistent_stored_and_readable(client: TestClient) -> None
         "seed": 3,
     }
     r = client.post("/v1/selections", json=body)
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     sel = r.json()
     assert len(sel["selected"]) == 12 and len(set(sel["selected"])) == 12
     assert "c5" in sel["selected"]
@@ -44,7 +44,7 @@ def test_exchange_is_no_worse_than_greedy_and_beats_random(client: TestClient) -
     for method in ("greedy", "exchange"):
         body = {"robot_id": "seed", "candidates": cands, "count": 40, "method": method}
         r = client.post("/v1/selections", json=body)
-        assert r.status_code == 201, r.text
+        assert r.status_code == 200, r.text
         runs[method] = r.json()
     assert runs["exchange"]["logdet"] >= runs["greedy"]["logdet"] - 1e-9
     names = runs["greedy"]["parameters"]
@@ -71,11 +71,11 @@ def test_time_limit_is_passed_and_capped(make_client, monkeypatch) -> None:
     client = make_client(max_time_limit_s=5.0)
     cands = candidates(client, 60, "pose")
     base = {"robot_id": "seed", "candidates": cands, "count": 8, "method": "greedy"}
-    assert client.post("/v1/selections", json={**base, "time_limit_s": 2}).status_code == 201
+    assert client.post("/v1/selections", json={**base, "time_limit_s": 2}).status_code == 200
     assert seen["time_limit_s"] == 2
-    assert client.post("/v1/selections", json={**base, "time_limit_s": 50}).status_code == 201
+    assert client.post("/v1/selections", json={**base, "time_limit_s": 50}).status_code == 200
     assert seen["time_limit_s"] == 5.0
-    assert client.post("/v1/selections", json=base).status_code == 201
+    assert client.post("/v1/selections", json=base).status_code == 200
     assert seen["time_limit_s"] == 5.0
 
 

@@ -33,7 +33,7 @@ def test_whole_job_through_http_and_restart(make_client) -> None:
             "time_limit_s": 20,
         },
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     selection = r.json()
     assert len(selection["selected"]) == 60
     by_id = {c["id"]: c for c in cands}
@@ -44,7 +44,7 @@ def test_whole_job_through_http_and_restart(make_client) -> None:
         "/v1/calibrations",
         json={"robot_id": "seed", "measurements": meas, "noise": {"position_mm": NOISE_MM}},
     )
-    assert r.status_code == 201, r.text
+    assert r.status_code == 200, r.text
     cal = r.json()
     real, nominal = load_example("seed", "real"), load_example("seed")
     calibrated = model_of(cal["robot"])
