@@ -1138,17 +1138,19 @@ def _restart_pool(
     crit: _Criterion, sel: np.ndarray, z: np.ndarray | None, count: int
 ) -> np.ndarray:
     """Candidates the restarts search over (sorted): the selection, the relaxation's support
-    (z > 1e-6) and the :data:`POOL_EXTRA` + 4M largest leverages ``tr(X_S⁻¹A_i)``.
+    (z > 1e-6, at most k = :data:`POOL_EXTRA` + 4M of the largest z) and the k largest
+    leverages ``tr(X_S⁻¹A_i)``.
 
     Restarts on this pool are cheap; the best result is polished over all candidates after.
     """
     N = crit.U.shape[0]
     keep = np.zeros(N, dtype=bool)
     keep[sel] = True
-    if z is not None:
-        keep |= z > 1e-6
-    t, _ = _DCriterion(crit.U, crit.delta).first_order(_DCriterion(crit.U, crit.delta).base(sel))
     k = min(N, POOL_EXTRA + 4 * count)
+    if z is not None:  # the relaxation's support, at most k candidates (largest z first)
+        top_z = np.argpartition(-z, k - 1)[:k] if k < N else np.arange(N)
+        keep[top_z[z[top_z] > 1e-6]] = True
+    t, _ = _DCriterion(crit.U, crit.delta).first_order(_DCriterion(crit.U, crit.delta).base(sel))
     keep[np.argpartition(-t, k - 1)[:k] if k < N else np.arange(N)] = True
     return np.flatnonzero(keep)
 
