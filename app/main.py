@@ -18,6 +18,7 @@ from app.db import Store
 from app.deps import require_api_key
 from app.metrics import Metrics, MetricsMiddleware
 from app.middleware import BodyLimitMiddleware, LazyCORSMiddleware
+from app.responses import FiniteJSONResponse
 from app.routers import (
     calibrations,
     candidates,
@@ -29,6 +30,7 @@ from app.routers import (
     selections,
 )
 from app.runner import EngineRunner, in_thread
+from app.schemas.common import V1_ERRORS
 from app.settings import Settings, get_settings
 
 logger = logging.getLogger("observa")
@@ -78,13 +80,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         summary="Observability-optimal measurement poses and robot calibration.",
         description=DESCRIPTION,
         lifespan=lifespan,
+        default_response_class=FiniteJSONResponse,
     )
     app.state.metrics = Metrics()
     errors.install(app)
     protected = [Depends(require_api_key)]
     app.include_router(health.router)
     for module in (robots, fk, observability, candidates, selections, calibrations, compensation):
-        app.include_router(module.router, dependencies=protected)
+        app.include_router(module.router, dependencies=protected, responses=V1_ERRORS)
     # Outermost last: metrics see every response (including 413s), CORS answers preflights.
     app.add_middleware(BodyLimitMiddleware)
     app.add_middleware(LazyCORSMiddleware)

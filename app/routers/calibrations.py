@@ -15,6 +15,7 @@ from app.convert import core_noise, finite_or_none, floats, parameter_names
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import Noise, RobotRef, StoredList
@@ -192,6 +193,7 @@ async def run_job(
         "robot_id": robot_id,
         **body,
     }
+    out = finite_json(out)
     await in_thread(store.put_result, "calibration", calibration_id, request, out)
     return out
 

@@ -10,7 +10,7 @@ from app.convert import robot_model
 from app.deps import StoreDep
 from app.errors import NotFoundError
 from app.runner import in_thread
-from app.schemas.common import Robot
+from app.schemas.common import Problem, Robot
 from app.schemas.robots import RobotCreate, StoredRobot
 
 router = APIRouter(prefix="/v1/robots", tags=["robots"])
@@ -25,7 +25,12 @@ def stored_robot(entry: dict) -> StoredRobot:
     )
 
 
-@router.post("", response_model=StoredRobot, summary="Store a robot model")
+@router.post(
+    "",
+    response_model=StoredRobot,
+    summary="Store a robot model",
+    responses={409: {"model": Problem, "description": "The given id is taken."}},
+)
 async def create_robot(body: RobotCreate, store: StoreDep) -> StoredRobot:
     """Validate and store a robot; 409 if the given ``id`` is taken."""
     data = Robot.model_validate(body.model_dump(exclude={"id"})).model_dump(exclude_none=True)

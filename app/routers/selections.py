@@ -11,6 +11,7 @@ from app.convert import core_noise, finite_or_none, indices_out, parameter_names
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
@@ -43,8 +44,8 @@ def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
     bound = None
     if result.bound is not None:
         bound = {
-            "logdet_upper": float(result.bound.logdet_upper),
-            "d_efficiency": float(result.bound.d_efficiency),
+            "logdet_upper": _opt(result.bound.logdet_upper),
+            "d_efficiency": _opt(result.bound.d_efficiency),
             "method": str(result.bound.method),
             "status": str(getattr(result.bound, "status", "")) or None,
             "gap": _opt(getattr(result.bound, "gap", None)),
@@ -122,6 +123,7 @@ async def create_selection(
         "created_at": datetime.now(UTC).isoformat(),
     }
     request = body.model_dump(mode="json", exclude_none=True)
+    out = finite_json(out)
     await in_thread(store.put_result, "selection", out["id"], request, out)
     return out
 

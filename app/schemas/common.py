@@ -165,3 +165,17 @@ class StoredList(BaseModel):
     """Ids of stored results, newest first."""
 
     items: list[dict[str, str]] = Field(description="{'id', 'created_at' (ISO 8601, UTC)}.")
+
+
+class Problem(BaseModel):
+    """An error that is not about one field (401, 404, 409, 413, 503)."""
+
+    detail: str = Field(description="What went wrong, in a sentence.")
+
+
+#: Error responses every /v1 route can give (documented in the OpenAPI document).
+V1_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": Problem, "description": "Missing or wrong API key (when one is configured)."},
+    404: {"model": Problem, "description": "An id (robot_id, selection, calibration) not stored."},
+    413: {"model": Problem, "description": "Request body larger than OBSERVA_MAX_BODY_BYTES."},
+}

@@ -70,8 +70,10 @@ class SelectionRequest(RobotRef):
 class Bound(BaseModel):
     """Certificate: an upper bound on logdet over every selection of ``count`` candidates."""
 
-    logdet_upper: float = Field(description="Upper bound B on ln det(EᵀE) of any selection.")
-    d_efficiency: float = Field(
+    logdet_upper: float | None = Field(
+        description="Upper bound B on ln det(EᵀE) of any selection (null if not finite)."
+    )
+    d_efficiency: float | None = Field(
         description="exp((logdet − B)/L): the selection is at least this fraction D-optimal."
     )
     method: str = Field(description="How the bound was obtained ('conic' or 'frank_wolfe').")
