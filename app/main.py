@@ -10,10 +10,12 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import Depends, FastAPI
 
 from app import errors
+from app.body import docs_router
 from app.db import Store
 from app.deps import require_api_key
 from app.metrics import Metrics, MetricsMiddleware
@@ -53,6 +55,32 @@ def seed_store(store: Store) -> None:
         store.ensure_robot(name, load_example(name).to_dict(), "example")
 
 
+_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation)
+
+
+class ObservaAPI(FastAPI):
+    """FastAPI whose OpenAPI document comes from a twin app with the routes as declared
+    (bodies validated off the event loop are documented as ordinary bodies; app.body)."""
+
+    docs_app: FastAPI | None = None
+
+    def openapi(self) -> dict[str, Any]:
+        """The OpenAPI document (cached)."""
+        if self.docs_app is None:
+            return super().openapi()
+        if not self.openapi_schema:
+            self.openapi_schema = self.docs_app.openapi()
+        return self.openapi_schema
+
+
+def _include_routes(app: FastAPI, for_docs: bool) -> None:
+    protected = [Depends(require_api_key)]
+    app.include_router(health.router)
+    for module in _RESOURCES:
+        router = docs_router(module.router) if for_docs else module.router
+        app.include_router(router, dependencies=protected, responses=V1_ERRORS)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The service. ``settings`` default to :func:`get_settings` (read in the lifespan)."""
 
@@ -74,20 +102,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             runner.close()
             store.close()
 
-    app = FastAPI(
-        title="Observa",
-        version="0.1.0",
-        summary="Observability-optimal measurement poses and robot calibration.",
-        description=DESCRIPTION,
-        lifespan=lifespan,
-        default_response_class=FiniteJSONResponse,
-    )
+    metadata: dict[str, Any] = {
+        "title": "Observa",
+        "version": "0.1.0",
+        "summary": "Observability-optimal measurement poses and robot calibration.",
+        "description": DESCRIPTION,
+        "default_response_class": FiniteJSONResponse,
+    }
+    app = ObservaAPI(lifespan=lifespan, **metadata)
+    docs = FastAPI(**metadata)
+    _include_routes(docs, for_docs=True)
+    app.docs_app = docs
     app.state.metrics = Metrics()
     errors.install(app)
-    protected = [Depends(require_api_key)]
-    app.include_router(health.router)
-    for module in (robots, fk, observability, candidates, selections, calibrations, compensation):
-        app.include_router(module.router, dependencies=protected, responses=V1_ERRORS)
+    _include_routes(app, for_docs=False)
     # Outermost last: metrics see every response (including 413s), CORS answers preflights.
     app.add_middleware(BodyLimitMiddleware)
     app.add_middleware(LazyCORSMiddleware)

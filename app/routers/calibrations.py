@@ -11,6 +11,7 @@ from fastapi import APIRouter, File, Form, Path, Query, UploadFile
 from fastapi.responses import HTMLResponse
 
 from app.analysis import observability
+from app.body import offloaded_body
 from app.convert import core_noise, finite_or_none, floats, parameter_names
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
@@ -199,6 +200,7 @@ async def run_job(
 
 
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
+@offloaded_body
 async def create_calibration(
     body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter
 
+from app.body import offloaded_body
 from app.convert import floats
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
@@ -17,6 +18,7 @@ router = APIRouter(prefix="/v1/compensation", tags=["compensation"])
 
 
 @router.post("", response_model=CompensationResponse, summary="Corrected joint commands")
+@offloaded_body
 async def compensate_targets(
     body: CompensationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:

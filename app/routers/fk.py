@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.body import offloaded_body
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
 from app.schemas.common import Frame
@@ -14,6 +15,7 @@ router = APIRouter(prefix="/v1/fk", tags=["kinematics"])
 
 
 @router.post("", response_model=FKResponse, summary="TCP frames for joint readings")
+@offloaded_body
 async def forward(
     body: FKRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> FKResponse:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.analysis import observability
+from app.body import offloaded_body
 from app.convert import core_noise, parameter_names, pose_arrays
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
@@ -14,6 +15,7 @@ router = APIRouter(prefix="/v1/observability", tags=["observability"])
 
 
 @router.post("", response_model=ObservabilityResponse, summary="Observability of a pose set")
+@offloaded_body
 async def evaluate(
     body: ObservabilityRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict:

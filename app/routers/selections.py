@@ -7,6 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query
 
+from app.body import offloaded_body
 from app.convert import core_noise, finite_or_none, indices_out, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
@@ -73,6 +74,7 @@ def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
 
 
 @router.post("", response_model=SelectionResponse, summary="Select poses")
+@offloaded_body
 async def create_selection(
     body: SelectionRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:
