@@ -123,3 +123,22 @@ def test_candidate_limit_is_configurable(make_client) -> None:
     assert d["loc"] == ["body", "candidates"] and "at most 20" in d["msg"]
     d = _error(client.post("/v1/candidates", json={"robot_id": "seed", "count": 21}))
     assert d["loc"] == ["body", "count"]
+
+
+def test_time_limit_bounds_the_work(make_client) -> None:
+    client = make_client()
+    cands = candidates(client, 800, "xyz")
+    body = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "count": 60,
+        "method": "auto",
+        "time_limit_s": 0.3,
+        "seed": 2,
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 200, r.text
+    sel = r.json()
+    assert sel["time_limited"] and sel["status"] == "time_limit"
+    assert sel["elapsed_s"] < 3.0
+    assert len(sel["selected"]) == 60
