@@ -59,10 +59,15 @@ def measurement_set(
                 f" got {len(item.q)}",
             )
     ids = [str(i) if m.id is None else m.id for i, m in enumerate(items)]
-    if len(set(ids)) != len(ids):
-        seen: set[str] = set()
-        dup = next(k for k, i in enumerate(ids) if i in seen or seen.add(i))
-        raise InputError(("body", where, dup, "id"), f"measurement id {ids[dup]!r} is used twice")
+    first: dict[str, int] = {}
+    for k, measurement_id in enumerate(ids):
+        if measurement_id in first:
+            raise InputError(
+                ("body", where, k, "id"),
+                f"measurement id {measurement_id!r} is used twice ({where} {first[measurement_id]}"
+                f" and {k})",
+            )
+        first[measurement_id] = k
     with at():
         ms = MeasurementSet.from_lists(
             [m.q for m in items], [m.measure for m in items], [m.value for m in items], where

@@ -25,15 +25,15 @@ async def forward(
             ("body", "q"), f"at most {settings.max_candidates} poses per request, got {len(body.q)}"
         )
     model = await resolve_robot(body, store)
-    with at("q"):
-        q = model.check_q(body.q) if all(len(r) == model.n_joints for r in body.q) else None
-    if q is None:
-        bad = next(i for i, r in enumerate(body.q) if len(r) != model.n_joints)
+    bad = next((i for i, row in enumerate(body.q) if len(row) != model.n_joints), None)
+    if bad is not None:
         raise InputError(
             ("body", "q", bad),
             f"expected {model.n_joints} joint values (the robot has {model.n_joints} joints),"
             f" got {len(body.q[bad])}",
         )
+    with at("q"):
+        q = model.check_q(body.q)
     frames = await runner.run("fk", tcp_frames, model, q)
     keys = ("x", "y", "z", "rx", "ry", "rz")
     return FKResponse(
