@@ -22,6 +22,7 @@ from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Me
 from app.schemas.common import Noise, RobotRef, StoredList
 from app.settings import Settings
 from core.estimation import calibrate
+from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
 from core.robot import RobotModel
@@ -231,7 +232,7 @@ async def create_calibration(
         max_iterations=body.max_iterations,
         name=body.name,
     )
-    request = body.model_dump(mode="json", exclude_none=True)
+    request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
 
 
@@ -269,8 +270,6 @@ async def create_calibration_csv(
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
 ) -> dict[str, Any]:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
-    from core.measurement_io import parse_measurements_csv
-
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()
     try:

@@ -7,6 +7,7 @@ from fastapi import APIRouter
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
 from app.schemas.candidates import CandidatesRequest, CandidatesResponse
+from core.candidates import generate_candidates
 
 router = APIRouter(prefix="/v1/candidates", tags=["candidates"])
 
@@ -17,8 +18,6 @@ async def generate(
 ) -> dict:
     """Joint readings uniform within the joint limits; with ``box``, only poses whose TCP is
     inside it (fewer than ``count`` when the box rejects too many: see ``warnings``)."""
-    from core.candidates import generate_candidates
-
     if body.count > settings.max_candidates:
         raise InputError(
             ("body", "count"),

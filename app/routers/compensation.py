@@ -13,6 +13,7 @@ from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
 from app.schemas.common import RobotRef
 from app.schemas.compensation import CompensationRequest, CompensationResponse
+from core.compensation import compensate
 
 router = APIRouter(prefix="/v1/compensation", tags=["compensation"])
 
@@ -24,8 +25,6 @@ async def compensate_targets(
 ) -> dict[str, Any]:
     """Commands that bring the calibrated robot's TCP to the targets (or to where the nominal
     model would put it for the nominal commands ``q``)."""
-    from core.compensation import compensate
-
     n_targets = len(body.targets) if body.targets is not None else len(body.q or [])
     if n_targets > settings.max_candidates:
         raise InputError(

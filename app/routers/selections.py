@@ -16,6 +16,7 @@ from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
+from core.selection import select_poses
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
 
@@ -79,8 +80,6 @@ async def create_selection(
     body: SelectionRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:
     """Select ``count`` of the candidates maximizing the criterion; stored before answering."""
-    from core.selection import select_poses
-
     if len(body.candidates) > settings.max_candidates:
         raise InputError(
             ("body", "candidates"),
@@ -124,7 +123,7 @@ async def create_selection(
         **selection_body(result, ids, body.count),
         "created_at": datetime.now(UTC).isoformat(),
     }
-    request = body.model_dump(mode="json", exclude_none=True)
+    request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     out = finite_json(out)
     await in_thread(store.put_result, "selection", out["id"], request, out)
     return out

@@ -58,16 +58,16 @@ def test_exchange_is_no_worse_than_greedy_and_beats_random(client: TestClient) -
 
 
 def test_time_limit_is_passed_and_capped(make_client, monkeypatch) -> None:
-    import core.selection
+    import app.routers.selections
 
     seen = {}
-    real = core.selection.select_poses
+    real = app.routers.selections.select_poses
 
     def spy(*args, **kwargs):
         seen["time_limit_s"] = kwargs["time_limit_s"]
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(core.selection, "select_poses", spy)
+    monkeypatch.setattr(app.routers.selections, "select_poses", spy)
     client = make_client(max_time_limit_s=5.0)
     cands = candidates(client, 60, "pose")
     base = {"robot_id": "seed", "candidates": cands, "count": 8, "method": "greedy"}
