@@ -8,12 +8,12 @@ from typing import Any, Literal
 from pydantic import BaseModel, Field
 
 from app.schemas.common import (
-    Identifier,
     Indices,
     Measure,
     Noise,
     Number,
     Parameters,
+    PoseId,
     Robot,
     RobotRef,
     Strict,
@@ -59,7 +59,7 @@ def _example() -> dict[str, Any]:
 class Measurement(Strict):
     """One measurement: joint readings, what was measured, and the measured value."""
 
-    id: Identifier | None = Field(None, description="Measurement id (default: its index).")
+    id: PoseId | None = Field(None, description="Measurement id (default: its index).")
     q: list[Number] = Field(min_length=1, max_length=32, description="Joint readings, degrees.")
     measure: Measure = Field(
         "position", description="'pose', 'position', or one TCP coordinate 'x' | 'y' | 'z'."

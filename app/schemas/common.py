@@ -18,6 +18,8 @@ Identifier = Annotated[
     str,
     Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$"),
 ]
+#: A pose or measurement id: any text (it never appears in a URL).
+PoseId = Annotated[str, Field(min_length=1, max_length=128)]
 ParameterName = Annotated[str, Field(min_length=1, max_length=32, examples=["j2.a"])]
 
 
@@ -115,7 +117,7 @@ class RobotRef(Strict):
 class Pose(Strict):
     """A pose to measure at: joint readings and what is measured there."""
 
-    id: Identifier | None = Field(
+    id: PoseId | None = Field(
         None, description="Pose id (default: its index in the list, as a string)."
     )
     q: list[Number] = Field(

@@ -9,11 +9,11 @@ from pydantic import BaseModel, Field
 from app.schemas.common import (
     EXAMPLE_Q,
     Criterion,
-    Identifier,
     Indices,
     Noise,
     Parameters,
     Pose,
+    PoseId,
     RobotRef,
     with_example,
 )
@@ -50,7 +50,7 @@ class SelectionRequest(RobotRef):
         "auto",
         description="'greedy', 'exchange' (Fedorov), 'relaxation' (convex, with bound), 'auto'.",
     )
-    required: list[Identifier] = Field(
+    required: list[PoseId] = Field(
         default_factory=list, max_length=100_000, description="Candidate ids that must be selected."
     )
     parameters: Parameters

@@ -142,3 +142,19 @@ def test_time_limit_bounds_the_work(make_client) -> None:
     assert sel["time_limited"] and sel["status"] == "time_limit"
     assert sel["elapsed_s"] < 3.0
     assert len(sel["selected"]) == 60
+
+
+def test_any_text_is_a_pose_id(client: TestClient) -> None:
+    cands = [
+        dict(c, id=f"pose #{i} / cell A") for i, c in enumerate(candidates(client, 30, "pose"))
+    ]
+    body = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "count": 8,
+        "method": "greedy",
+        "required": ["pose #3 / cell A"],
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 200, r.text
+    assert "pose #3 / cell A" in r.json()["selected"]
