@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from app.convert import finite_or_none, indices_out
+from app.convert import dependencies_out, finite_or_none, indices_out
 from core.measurements import Noise
 from core.observability import PoseAssessment, assess_poses
 from core.robot import RobotModel
@@ -23,14 +23,7 @@ def assessment_body(result: PoseAssessment) -> dict[str, Any]:
         "indices": indices_out(result.indices),
         "parameters": list(result.parameters),
         "unidentifiable": list(result.unidentifiable),
-        "dependencies": [
-            {
-                "name": d.name,
-                "combination": list(d.combination),
-                "coefficients": [float(c) for c in d.coefficients],
-            }
-            for d in ident.dependent
-        ],
+        "dependencies": dependencies_out(ident.dependent),
         "rank": int(ident.rank),
         "n_poses": int(result.n_poses),
         "n_rows": int(result.n_rows),

@@ -10,6 +10,7 @@ import numpy as np
 
 from app.errors import InputError, at
 from app.schemas.common import Noise, Pose, Robot
+from core.identifiability import Dependency
 from core.measurements import Noise as CoreNoise
 from core.observability import Indices
 from core.robot import RobotModel
@@ -89,3 +90,15 @@ def floats(values: Any) -> list[Any]:
         return None if v != v else v
 
     return fix(out)
+
+
+def dependencies_out(dependencies: Sequence[Dependency]) -> list[dict[str, Any]]:
+    """``[{"name", "combination", "coefficients"}]`` of dependent parameters."""
+    return [
+        {
+            "name": d.name,
+            "combination": list(d.combination),
+            "coefficients": [float(c) for c in d.coefficients],
+        }
+        for d in dependencies
+    ]

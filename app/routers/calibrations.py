@@ -12,7 +12,7 @@ from fastapi.responses import HTMLResponse
 
 from app.analysis import observability
 from app.body import offloaded_body
-from app.convert import core_noise, finite_or_none, floats, parameter_names
+from app.convert import core_noise, dependencies_out, finite_or_none, floats, parameter_names
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
@@ -138,14 +138,7 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
         ],
         "parameters": list(result.parameters),
         "unidentifiable": list(result.unidentifiable),
-        "dependencies": [
-            {
-                "name": d.name,
-                "combination": list(d.combination),
-                "coefficients": [float(c) for c in d.coefficients],
-            }
-            for d in result.dependencies
-        ],
+        "dependencies": dependencies_out(result.dependencies),
         "correlation": floats(result.correlation),
         "indices": None if analysis is None else analysis["indices"],
         "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
