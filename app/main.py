@@ -18,6 +18,7 @@ from app import errors
 from app.body import docs_router
 from app.db import Store
 from app.deps import require_api_key
+from app.docs import install_offline_docs
 from app.metrics import Metrics, MetricsMiddleware
 from app.middleware import BodyLimitMiddleware, LazyCORSMiddleware
 from app.responses import FiniteJSONResponse
@@ -109,7 +110,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         "description": DESCRIPTION,
         "default_response_class": FiniteJSONResponse,
     }
-    app = ObservaAPI(lifespan=lifespan, **metadata)
+    # /docs from the bundled Swagger UI, not a CDN: a cell controller is often offline.
+    app = ObservaAPI(lifespan=lifespan, docs_url=None, redoc_url=None, **metadata)
+    install_offline_docs(app)
     docs = FastAPI(**metadata)
     _include_routes(docs, for_docs=True)
     app.docs_app = docs
