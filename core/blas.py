@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import contextlib
 import functools
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import ParamSpec, TypeVar
 
 from threadpoolctl import ThreadpoolController
+
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 @functools.cache
@@ -26,3 +30,14 @@ def single_threaded_blas() -> Iterator[None]:
     """Context in which BLAS calls of this process use one thread."""
     with _controller().limit(limits=1, user_api="blas"):
         yield
+
+
+def blas_single_threaded(fn: Callable[P, R]) -> Callable[P, R]:
+    """Decorator: run ``fn`` inside :func:`single_threaded_blas`."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        with single_threaded_blas():
+            return fn(*args, **kwargs)
+
+    return wrapper

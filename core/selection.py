@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from core.blas import blas_single_threaded
 from core.candidates import expand_kinds
 from core.identifiability import identify
 from core.jacobian import error_propagation
@@ -862,6 +863,7 @@ def _work_blocks(U: np.ndarray, count: int, criterion: str) -> tuple[np.ndarray,
 
 
 # ============================================================== the public function
+@blas_single_threaded
 def select_poses(
     model: RobotModel,
     q_deg: np.ndarray,
