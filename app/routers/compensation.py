@@ -9,13 +9,30 @@ from fastapi import APIRouter
 
 from app.body import offloaded_body
 from app.convert import floats
+from app.db import Store
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
+from app.runner import in_thread
 from app.schemas.common import RobotRef
 from app.schemas.compensation import CompensationRequest, CompensationResponse
 from core.compensation import compensate
 
 router = APIRouter(prefix="/v1/compensation", tags=["compensation"])
+
+
+async def _nominal_of_calibrated(robot_id: str, store: Store) -> str | None:
+    """The nominal robot id a stored calibration ``cal-<id>`` started from (None otherwise)."""
+    if not robot_id.startswith("cal-"):
+        return None
+    stored = await in_thread(store.get_result, "calibration", robot_id.removeprefix("cal-"))
+    nominal_id = None if stored is None else stored.get("nominal_robot_id")
+    if nominal_id is None:
+        raise InputError(
+            ("body", "nominal_robot_id"),
+            f"the calibration behind {robot_id!r} names no stored nominal robot; "
+            "give 'nominal' or 'nominal_robot_id'",
+        )
+    return nominal_id
 
 
 @router.post("", response_model=CompensationResponse, summary="Corrected joint commands")
@@ -35,10 +52,11 @@ async def compensate_targets(
         raise InputError(("body",), "no targets given")
     model = await resolve_robot(body, store)
     nominal = None
-    if body.nominal is not None or body.nominal_robot_id is not None:
-        nominal = await resolve_robot(
-            RobotRef(robot=body.nominal, robot_id=body.nominal_robot_id), store
-        )
+    nominal_id = body.nominal_robot_id
+    if body.nominal is None and nominal_id is None and body.q is not None and body.robot_id:
+        nominal_id = await _nominal_of_calibrated(body.robot_id, store)
+    if body.nominal is not None or nominal_id is not None:
+        nominal = await resolve_robot(RobotRef(robot=body.nominal, robot_id=nominal_id), store)
         if nominal.n_joints != model.n_joints:
             raise InputError(
                 ("body", "nominal"),

@@ -36,7 +36,9 @@ class CompensationRequest(RobotRef):
         " the nominal model puts the TCP for them; with 'targets', the solver's start.",
     )
     nominal: Robot | None = Field(
-        None, description="The nominal model (for 'q'), inline; or 'nominal_robot_id'."
+        None,
+        description="The nominal model (for 'q'), inline; or 'nominal_robot_id'. Implied when"
+        " 'robot_id' is a calibrated robot 'cal-…': the nominal that calibration started from.",
     )
     nominal_robot_id: Identifier | None = Field(None, description="Id of the stored nominal.")
     tolerance_mm: float = Field(
@@ -54,8 +56,17 @@ class CompensationRequest(RobotRef):
             )
         if self.nominal is not None and self.nominal_robot_id is not None:
             raise ValueError("give at most one of 'nominal' and 'nominal_robot_id'")
-        if self.targets is None and self.nominal is None and self.nominal_robot_id is None:
-            raise ValueError("'q' needs the nominal model: 'nominal' or 'nominal_robot_id'")
+        calibrated = self.robot_id is not None and self.robot_id.startswith("cal-")
+        if (
+            self.targets is None
+            and self.nominal is None
+            and self.nominal_robot_id is None
+            and not calibrated
+        ):
+            raise ValueError(
+                "'q' needs the nominal model: 'nominal' or 'nominal_robot_id' (implied only when"
+                " 'robot_id' is a calibrated robot 'cal-…' stored by /v1/calibrations)"
+            )
         return self
 
 

@@ -49,3 +49,22 @@ def test_compensation_errors(client: TestClient) -> None:
         "/v1/compensation", json={"robot_id": "seed", "nominal_robot_id": "zz", "q": Q.tolist()}
     )
     assert r.status_code == 404
+
+
+def test_a_calibrated_robot_implies_its_nominal(client: TestClient) -> None:
+    from .helpers import candidates, jig_measurements
+
+    poses = candidates(client, 80, "position", seed=3)
+    measurements = jig_measurements(poses, 0.0, seed=1)
+    cal = client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": measurements})
+    assert cal.status_code == 200, cal.text
+    robot_id = cal.json()["robot_id"]
+    implied = client.post("/v1/compensation", json={"robot_id": robot_id, "q": Q.tolist()})
+    assert implied.status_code == 200, implied.text
+    explicit = client.post(
+        "/v1/compensation", json={"robot_id": robot_id, "nominal_robot_id": "seed", "q": Q.tolist()}
+    )
+    np.testing.assert_allclose(implied.json()["q"], explicit.json()["q"], atol=1e-9)
+    # Noise-free data: the real robot at the corrected commands is where the nominal was.
+    q = np.array(implied.json()["q"])
+    np.testing.assert_allclose(tcp_positions(REAL, q), tcp_positions(NOMINAL, Q), atol=1e-3)
