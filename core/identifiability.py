@@ -112,6 +112,25 @@ def preference_order(names: Sequence[str]) -> list[int]:
     return [i for i, _ in sorted(enumerate(names), key=rank_of)]
 
 
+def _kept_in_order(unit: np.ndarray, order: list[int], tol: float, rank: int) -> list[int]:
+    """Columns kept greedily in ``order`` while each adds a direction: its residual after
+    projecting out the kept ones (twice, for orthogonality) exceeds ``tol``. A rejected column
+    adds nothing to the basis, unlike unpivoted QR, whose reflector would then remove a
+    rounding-noise direction from every later column."""
+    basis = np.zeros((unit.shape[0], 0))
+    kept: list[int] = []
+    for j in order:
+        if len(kept) == rank:
+            break
+        residual = unit[:, j] - basis @ (basis.T @ unit[:, j])
+        residual -= basis @ (basis.T @ residual)
+        size = float(np.linalg.norm(residual))
+        if size > tol:
+            kept.append(j)
+            basis = np.column_stack([basis, residual / size])
+    return kept
+
+
 def identify(E: np.ndarray, names: Sequence[str], rtol: float = DEFAULT_RTOL) -> Identifiability:
     """Rank, identifiable set and dependencies of the columns of ``E``.
 
@@ -139,20 +158,16 @@ def identify(E: np.ndarray, names: Sequence[str], rtol: float = DEFAULT_RTOL) ->
         return Identifiability(
             0, (), tuple(Dependency(n, (), ()) for n in names), rtol, np.zeros(n_cols)
         )
-    r_piv = scipy.linalg.qr(unit, mode="r", pivoting=True)[0]
+    # Same Gram matrix, L rows: everything below depends on E only through EᵀE.
+    if unit.shape[0] > n_cols:
+        unit = scipy.linalg.qr(unit, mode="economic")[1]
+    _, r_piv, pivots = scipy.linalg.qr(unit, mode="economic", pivoting=True)
     diag = np.abs(np.diag(r_piv))
     ratio = np.zeros(n_cols)
     ratio[: diag.size] = diag / diag[0] if diag[0] > 0 else 0.0
     rank = int(np.sum(ratio > rtol))
-
-    # Keep columns in preference order while they add a direction (unpivoted QR in that order).
-    order = preference_order(names)
-    r_ord = scipy.linalg.qr(unit[:, order], mode="r")[0]
-    d_ord = np.zeros(n_cols)
-    d_ord[: min(r_ord.shape)] = np.abs(np.diag(r_ord))
-    kept = [order[i] for i in range(n_cols) if d_ord[i] > rtol * diag[0]][:rank]
+    kept = _kept_in_order(unit, preference_order(names), rtol * diag[0], rank)
     if len(kept) != rank:  # borderline tolerance: fall back to the pivoted choice
-        pivots = scipy.linalg.qr(unit, mode="economic", pivoting=True)[2]
         kept = list(pivots[:rank])
     kept.sort()
     kept_set = set(kept)

@@ -85,3 +85,22 @@ def test_tolerance_is_reported_and_validated():
         identify(ep.E, ep.parameters, rtol=2.0)
     with pytest.raises(ValueError, match="E"):
         identify(ep.E[:, :3], ep.parameters)
+
+
+@pytest.mark.parametrize("name", ["seed", "puma560", "ur10"])
+@pytest.mark.parametrize("kinds", ["position", "xyz", "pose"])
+def test_result_depends_on_e_only_through_its_gram_matrix(name, kinds):
+    # The kept set must not hinge on rounding noise: E and its square R factor (same EᵀE)
+    # give the same answer. (Unpivoted QR in preference order did not: on the L × L factor a
+    # rejected column's noise reflector removed real directions from later columns.)
+    import scipy.linalg
+
+    model = load_example(name)
+    q = np.random.default_rng(5).uniform(-170, 170, (3000, model.n_joints))
+    k = ["x", "y", "z"] * 1000 if kinds == "xyz" else kinds
+    ep = error_propagation(model, q, k)
+    R = scipy.linalg.qr(ep.E, mode="economic")[1]
+    tall, square = identify(ep.E, ep.parameters), identify(R, ep.parameters)
+    assert tall.rank == square.rank
+    assert tall.identifiable == square.identifiable
+    assert [d.combination for d in tall.dependent] == [d.combination for d in square.dependent]
