@@ -730,22 +730,6 @@ class _Problem:
     kinds: np.ndarray
 
 
-def gram_preserving_rows(E: np.ndarray) -> np.ndarray:
-    """A matrix Z, shape (m', L) with m' = max(8L, 400), and ZᵀZ = EᵀE (when E is taller).
-
-    ``identify`` depends on E only through EᵀE (pivoted QR and least squares), so the identifiable
-    set is computed on ``Z = H R`` (R from E = QR, H a fixed random orthonormal m' × L basis),
-    which keeps the rounding behaviour of a tall matrix at a fraction of the cost for large N.
-    """
-    m, L = E.shape
-    rows = max(8 * L, 400)
-    if m <= rows:
-        return E
-    R = np.linalg.qr(E, mode="r")
-    H = np.linalg.qr(np.random.default_rng(0).standard_normal((rows, L)))[0]
-    return H @ R
-
-
 def _check_count(count: object, n: int, n_required: int) -> int:
     if isinstance(count, bool) or not isinstance(count, int | np.integer):
         raise SelectionError(f"count: expected a positive integer, got {count!r}")
@@ -814,7 +798,7 @@ def _problem(
     if len(set(names)) != len(names):
         raise SelectionError("parameters: a parameter is listed twice")
     ep = error_propagation(model, q, kinds_arr, names, noise)
-    idf = identify(gram_preserving_rows(ep.E), names)
+    idf = identify(ep.E, names)
     if parameters is not None and idf.dependent:
         details = "; ".join(
             f"{d.name} (= combination of {', '.join(d.combination)})"
