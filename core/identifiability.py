@@ -160,7 +160,7 @@ def identify(E: np.ndarray, names: Sequence[str], rtol: float = DEFAULT_RTOL) ->
         )
     # Same Gram matrix, L rows: everything below depends on E only through EᵀE.
     if unit.shape[0] > n_cols:
-        unit = scipy.linalg.qr(unit, mode="economic")[1]
+        unit = scipy.linalg.qr(unit, mode="r")[0][:n_cols]
     _, r_piv, pivots = scipy.linalg.qr(unit, mode="economic", pivoting=True)
     diag = np.abs(np.diag(r_piv))
     ratio = np.zeros(n_cols)
