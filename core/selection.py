@@ -234,6 +234,14 @@ class _Criterion:
         self.L = U.shape[2]
         self.r = U.shape[1]
         self.eye_r = np.eye(self.r)
+        self._ut: np.ndarray | None = None
+
+    def component_major(self) -> np.ndarray:
+        """U as (L, r, N), contiguous (built once): the D kernels' layout for products over
+        all candidates."""
+        if self._ut is None:
+            self._ut = np.ascontiguousarray(self.U.transpose(2, 1, 0))
+        return self._ut
 
     def base(self, selected: np.ndarray) -> np.ndarray:
         """Regularized information matrix ``δI + Σ_S A_i``."""
@@ -409,7 +417,9 @@ def greedy(
     if int((~taken_or_banned).sum()) < count - len(selected):
         taken_or_banned = taken.copy()  # not enough candidates without the banned ones
     if crit.name == "D":
-        return _greedy_d(U, count, selected, ~taken_or_banned, clock, crit.delta)
+        return _greedy_d(
+            U, crit.component_major(), count, selected, ~taken_or_banned, clock, crit.delta
+        )
     X = crit.base(np.array(selected, dtype=int))
     d_crit = _DCriterion(U, crit.delta)
     while len(selected) < count:
@@ -463,7 +473,9 @@ def exchange(
     candidate can improve (E: at most :attr:`_ECriterion.exchange_shortlist` candidates).
     """
     if crit.name == "D":
-        return _exchange_d(crit.U, selected, n_fixed, clock, crit.delta, max_swaps)
+        return _exchange_d(
+            crit.U, crit.component_major(), selected, n_fixed, clock, crit.delta, max_swaps
+        )
     U = crit.U
     N, r, _ = U.shape
     sel = np.array(selected, dtype=int)
@@ -527,27 +539,104 @@ def exchange(
 
 
 # ============================================================== D: incremental fast paths
+# The D kernels keep every per-candidate quantity component-major: U as (L, r, N), P as
+# (r, r, N). A per-entry operation over all candidates is then one long contiguous vector
+# operation (numpy is slow on the stacked tiny r × r matrices of the (N, r, r) layout).
+_DPOTRF = scipy.linalg.get_lapack_funcs("potrf", (np.zeros(1),))
+_DPOTRI = scipy.linalg.get_lapack_funcs("potri", (np.zeros(1),))
+#: Margin (log units) below the tolerance before the swap-gain bound prunes a pair: the bound
+#: holds exactly, the margin covers rounding (gains are O(0.01–1) in work coordinates).
+_BOUND_MARGIN = 1e-6
+
+
+def _inv_spd_small(X: np.ndarray) -> np.ndarray:
+    """``X⁻¹`` of a small SPD matrix by LAPACK potrf/potri (no wrapper overhead), symmetric.
+
+    Raises ``np.linalg.LinAlgError`` when X is not positive definite.
+    """
+    c, info = _DPOTRF(X, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("matrix is not positive definite")
+    inv, info = _DPOTRI(c, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("matrix is not positive definite")
+    low = np.tril(inv)
+    return low + np.tril(inv, -1).T
+
+
+def _cholesky_cm(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky factors of SPD matrices stored component-major, S (r, r, ...) = R Rᵀ.
+
+    Returns R (r, r, ...) lower (entries above the diagonal undefined) and ``ln det S`` (...)
+    (−inf where a pivot is not positive). The loops run over the r² entries, each a vector
+    operation over all matrices.
+    """
+    r = S.shape[0]
+    R = np.empty_like(S)
+    logdet = np.zeros(S.shape[2:])
+    ok = np.ones(S.shape[2:], dtype=bool)
+    for j in range(r):
+        d = S[j, j] - np.sum(R[j, :j] ** 2, axis=0) if j else S[j, j].copy()
+        ok &= d > 0
+        d = np.where(d > 0, d, 1.0)
+        logdet += np.log(d)
+        R[j, j] = np.sqrt(d)
+        for i in range(j + 1, r):
+            off = S[i, j] - np.sum(R[i, :j] * R[j, :j], axis=0) if j else S[i, j]
+            R[i, j] = off / R[j, j]
+    return R, np.where(ok, logdet, -np.inf)
+
+
+def _logdet_sym(S: np.ndarray) -> np.ndarray:
+    """``ln det`` of symmetric matrices stored component-major, S (r, r, ...) → (...).
+
+    Closed forms for r ≤ 3 (−inf where det ≤ 0), Cholesky pivots otherwise (−inf where not
+    positive definite); for the positive definite matrices of the D kernels the two agree.
+    """
+    r = S.shape[0]
+    if r > 3:
+        return _cholesky_cm(S)[1]
+    if r == 1:
+        det = S[0, 0]
+    elif r == 2:
+        det = S[0, 0] * S[1, 1] - S[0, 1] * S[0, 1]
+    else:
+        a, b, c = S[0, 0], S[1, 1], S[2, 2]
+        d, e, f = S[0, 1], S[1, 2], S[0, 2]
+        det = a * (b * c - e * e) - d * (d * c - e * f) + f * (d * e - b * f)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(det > 0, np.log(np.where(det > 0, det, 1.0)), -np.inf)
+
+
 class _DState:
     """X = δI + Σ_S A_i, X⁻¹ (fresh from Cholesky) and every candidate's ``P_ii = U_i X⁻¹ U_iᵀ``.
 
-    ``P`` is kept up to date by low-rank updates (Woodbury): after ``X += VᵀDV`` with
-    ``V`` (k × L), ``P_ii ← P_ii − B_i G⁻¹ B_iᵀ``, ``B_i = U_i X⁻¹ Vᵀ``, ``G = D + V X⁻¹ Vᵀ``;
-    one (N r × L)(L × k) product per update instead of N r L² for a recomputation. ``P`` is
-    recomputed from scratch every :attr:`REFRESH` updates against drift.
+    ``P`` (r, r, N), component-major, is kept up to date by low-rank updates (Woodbury): after
+    ``X += VᵀDV`` with ``V`` (k × L), ``P_ii ← P_ii − B_i G⁻¹ B_iᵀ``, ``B_i = U_i X⁻¹ Vᵀ``,
+    ``G = D + V X⁻¹ Vᵀ``; one (k × L)(L × r N) product per update instead of N r L² for a
+    recomputation. ``P`` is recomputed from scratch every :attr:`REFRESH` updates against drift.
     """
 
     REFRESH = 16
 
-    def __init__(self, U: np.ndarray, selected: np.ndarray, delta: float) -> None:
-        self.U = U
-        self.flat = U.reshape(-1, U.shape[2])
+    def __init__(self, U: np.ndarray, Ut: np.ndarray, selected: np.ndarray, delta: float) -> None:
+        self.U = U  # (N, r, L): rows of chosen candidates
+        self.Ut = Ut  # (L, r, N): streaming products over all candidates
+        self.Ut_flat = Ut.reshape(Ut.shape[0], -1)
         self.delta = delta
         self.X = delta * np.eye(U.shape[2]) + gram(U, selected)
+        self.P = np.empty((U.shape[1], U.shape[1], U.shape[0]))
         self.refresh()
 
     def refresh(self) -> None:
-        self.Xinv = inv_spd(self.X)
-        self.P = quad_diag(self.U @ self.Xinv, self.U)
+        """``X⁻¹`` and ``P_ii = Σ_lm U_i[a,l] X⁻¹[l,m] U_i[b,m]`` from scratch."""
+        self.Xinv = _inv_spd_small(self.X)
+        L, r, N = self.Ut.shape
+        W = (self.Xinv @ self.Ut_flat).reshape(L, r, N)
+        for a in range(r):  # upper triangle, mirrored: P stays exactly symmetric
+            v = np.einsum("ln,lbn->bn", W[:, a], self.Ut[:, a:])
+            self.P[a, a:] = v
+            self.P[a + 1 :, a] = v[1:]
         self.updates = 0
 
     def update(self, add: int | None, remove: int | None) -> None:
@@ -560,37 +649,38 @@ class _DState:
         D = np.concatenate(signs)
         XiVt = self.Xinv @ V.T  # (L, k)
         G = np.diag(D) + V @ XiVt  # D⁻¹ = D
-        # G⁻¹ = Q diag(1/λ) Qᵀ (G is indefinite for a swap): P_ii −= Σ_k (1/λ_k) c_k c_kᵀ,
-        # c = B_i Q, written per matrix entry over all candidates (tiny stacked matmuls are slow).
+        # G⁻¹ = Q diag(1/λ) Qᵀ (G is indefinite for a swap): P_ii −= Σ_k (1/λ_k) c_k c_kᵀ with
+        # c = B_i Q; C (k, r, N) = (X⁻¹VᵀQ)ᵀ Uᵀ in one product, then per entry (a, b ≥ a) a
+        # contraction over k of contiguous length-N rows.
         lam, Q = np.linalg.eigh((G + G.T) * 0.5)
-        Cf = (self.flat @ (XiVt @ Q)).reshape(self.U.shape[0], self.U.shape[1], -1)
-        _sub_weighted_outer(self.P, Cf, 1.0 / lam)
+        k = lam.size
+        L, r, N = self.Ut.shape
+        C = ((XiVt @ Q).T @ self.Ut_flat).reshape(k, r, N)
+        Cw = C / lam[:, None, None]
+        for a in range(r):
+            v = np.einsum("kn,kbn->bn", Cw[:, a], C[:, a:])
+            self.P[a, a:] -= v
+            self.P[a + 1 :, a] -= v[1:]
         self.X = self.X + V.T @ (D[:, None] * V)
         self.X = (self.X + self.X.T) * 0.5
         self.updates += 1
         if self.updates >= self.REFRESH:
             self.refresh()
         else:
-            self.Xinv = inv_spd(self.X)
+            self.Xinv = _inv_spd_small(self.X)
+
+    def add_gains(self) -> np.ndarray:
+        """``ln det(I + P_ii)`` for every candidate (N,)."""
+        r = self.P.shape[0]
+        return _logdet_sym(self.P + np.eye(r)[:, :, None])
 
     def value(self) -> float:
         return logdet_spd(self.X)
 
 
-def _sub_weighted_outer(P: np.ndarray, C: np.ndarray, w: np.ndarray) -> None:
-    """In place ``P[n] −= C[n] diag(w) C[n]ᵀ`` for P (N, r, r), C (N, r, k), entry by entry."""
-    r = P.shape[1]
-    Cw = C * w[None, None, :]
-    for a in range(r):
-        for b in range(a, r):
-            v = np.einsum("nk,nk->n", Cw[:, a, :], C[:, b, :])
-            P[:, a, b] -= v
-            if b != a:
-                P[:, b, a] -= v
-
-
 def _greedy_d(
     U: np.ndarray,
+    Ut: np.ndarray,
     count: int,
     start: list[int],
     available: np.ndarray,
@@ -603,12 +693,11 @@ def _greedy_d(
     (A lazy variant — stale gains are upper bounds since ln det(δI + Σ_S A_i) is submodular —
     was measured slower here: one pick lowers many gains at once.)
     """
-    state = _DState(U, np.array(start, dtype=int), delta)
-    eye = np.eye(U.shape[1])
+    state = _DState(U, Ut, np.array(start, dtype=int), delta)
     selected = list(start)
     avail = available.copy()
     while len(selected) < count:
-        gains = np.where(avail, logdet_batch(eye + state.P), -np.inf)
+        gains = np.where(avail, state.add_gains(), -np.inf)
         if clock.over():  # fill the rest at once by the current gains
             need = count - len(selected)
             pick = np.argsort(-gains, kind="stable")[:need]
@@ -622,35 +711,81 @@ def _greedy_d(
     return np.array(selected, dtype=int)
 
 
-def _pair_gains_d(
-    state: _DState, block: np.ndarray, out: np.ndarray, Pj: np.ndarray, eye: np.ndarray
-) -> np.ndarray:
-    """Exact D swap gains ``ln det(X + A_i − A_j) − ln det X`` for i in block, j in out.
+def _pair_gains_d(state: _DState, block: np.ndarray, outs: _Outs, floor: float) -> np.ndarray:
+    """Exact D swap gains ``ln det(X + A_i − A_j) − ln det X`` for i in block, j out (c, m);
+    pairs whose gain is certainly ≤ ``floor`` are reported as −inf.
 
-    ``det(X + A_i − A_j)/det X = det(I + P_ii) · det(I − P_jj + T_ij)`` with
-    ``T_ij = P_ijᵀ (I + P_ii)⁻¹ P_ij = Y_ijᵀ Y_ij``, ``Y_ij = L_iᵀ U_i X⁻¹ U_jᵀ`` and
-    ``(I + P_ii)⁻¹ = L_i L_iᵀ`` (the 2r × 2r determinant by its Schur complement).
+    ``det(X + A_i − A_j)/det X = det(I + P_ii) · det(Q_j) · det(I + F_ij)`` (the 2r × 2r
+    determinant by its Schur complement, then the determinant lemma) with
+    ``Q_j = I − P_jj = Z_j⁻ᵀZ_j⁻¹``, ``I + P_ii = R_i R_iᵀ``, ``F_ij = Ỹ_ijᵀỸ_ij`` and
+    ``Ỹ_ij = R_i⁻¹ U_i X⁻¹ U_jᵀ Z_j`` (one product for all pairs). As F ⪰ 0,
+    ``ln det(I + F) ≤ tr F = ‖Ỹ‖²_F``: a tight upper bound for the many pairs that barely
+    interact, so only pairs with ``ln det(I + P_ii) + ln det Q_j + ‖Ỹ‖²_F > floor`` are
+    evaluated exactly. All work is component-major: each step is a vector operation over
+    candidates or pairs.
     """
     U = state.U
     _, r, L = U.shape
-    c, m = block.size, out.size
-    Pi = eye + state.P[block]
-    Lc = np.linalg.cholesky(np.linalg.inv(Pi))
-    Wt = np.matmul(Lc.transpose(0, 2, 1), U[block] @ state.Xinv)
-    Y = (Wt.reshape(-1, L) @ U[out].reshape(-1, L).T).reshape(c, r, m, r)
-    S = np.empty((c, m, r, r))
-    S[:] = (eye - Pj)[None]
-    for s_ in range(r):  # S += YᵀY entry by entry over all pairs
-        for t in range(s_, r):
-            v = np.einsum("cam,cam->cm", Y[:, :, :, s_], Y[:, :, :, t])
-            S[:, :, s_, t] += v
-            if t != s_:
-                S[:, :, t, s_] += v
-    return logdet_batch(Pi)[:, None] + logdet_batch(S)
+    c, m = block.size, outs.m
+    R, ld_i = _cholesky_cm(state.P[:, :, block] + np.eye(r)[:, :, None])
+    B = (U[block] @ state.Xinv).transpose(1, 0, 2)  # (r, c, L): rows of U_i X⁻¹
+    W = np.empty((r, c, L))
+    for a in range(r):  # forward substitution W = R⁻¹ B, over all candidates at once
+        w = B[a].copy()
+        for b in range(a):
+            w -= R[a, b][:, None] * W[b]
+        W[a] = w / R[a, a][:, None]
+    Y = (W.reshape(r * c, L) @ outs.Uz).reshape(r, c, r, m)  # Ỹ[a, i, s, j]
+    base = ld_i[:, None] + outs.ld_q[None, :]
+    upper = base + np.einsum("aism,aism->im", Y, Y)
+    gains = np.full((c, m), -np.inf)
+    live = np.flatnonzero(upper > floor - _BOUND_MARGIN)
+    if live.size:
+        i, j = np.divmod(live, m)
+        Yl = Y[:, i, :, j]  # (p, a, s) for the live pairs
+        F = np.empty((r, r, live.size))
+        for s_ in range(r):  # I + F, upper triangle mirrored
+            for t in range(s_, r):
+                v = np.einsum("pa,pa->p", Yl[:, :, s_], Yl[:, :, t])
+                if t == s_:
+                    v += 1.0
+                F[s_, t] = v
+                F[t, s_] = v
+        gains.flat[live] = base.flat[live] + _logdet_sym(F)
+    return gains
+
+
+@dataclass
+class _Outs:
+    """The swap-out side of one exchange iteration: the m free selected poses j.
+
+    ``Uz`` (L, r m): ``(Z_jᵀU_j)ᵀ`` with ``Z_j Z_jᵀ = Q_j⁻¹``, ``Q_j = I − P_jj``; ``ld_q`` (m,):
+    ``ln det Q_j`` (Q_j ≻ 0 since X − A_j ⪰ δI).
+    """
+
+    m: int
+    Uz: np.ndarray
+    ld_q: np.ndarray
+
+    @classmethod
+    def of(cls, state: _DState, out: np.ndarray) -> _Outs:
+        _, r, L = state.U.shape
+        Q = np.eye(r) - state.P[:, :, out].transpose(2, 0, 1)  # (m, r, r)
+        Q = (Q + Q.transpose(0, 2, 1)) * 0.5
+        Z = np.linalg.cholesky(np.linalg.inv(Q))
+        ld_q = np.linalg.slogdet(Q)[1]
+        Uz = np.matmul(Z.transpose(0, 2, 1), state.U[out])  # (m, r, L)
+        return cls(out.size, np.ascontiguousarray(Uz.transpose(2, 1, 0)).reshape(L, -1), ld_q)
 
 
 def _exchange_d(
-    U: np.ndarray, selected: np.ndarray, n_fixed: int, clock: _Clock, delta: float, max_swaps: int
+    U: np.ndarray,
+    Ut: np.ndarray,
+    selected: np.ndarray,
+    n_fixed: int,
+    clock: _Clock,
+    delta: float,
+    max_swaps: int,
 ) -> _ExchangeOutcome:
     """Fedorov exchange for D: apply an improving swap (exact rank-2r gains) until none exists.
 
@@ -659,11 +794,13 @@ def _exchange_d(
     only when none improves are all other candidates evaluated (in chunks, best adders first,
     applying the best swap of the first chunk that improves). It stops when no candidate at all
     gives an improving swap, i.e. at a local optimum of the full 1-exchange neighbourhood.
+
+    Pairs whose upper bound (:func:`_pair_gains_d`) shows that they cannot improve are not
+    evaluated exactly; the best improving pair of a chunk is the same either way.
     """
     N, r, L = U.shape
     sel = np.array(selected, dtype=int)
-    state = _DState(U, sel, delta)
-    eye = np.eye(r)
+    state = _DState(U, Ut, sel, delta)
     swaps = 0
     status = "converged"
     free_pos = np.arange(n_fixed, sel.size)
@@ -681,32 +818,31 @@ def _exchange_d(
         in_sel[:] = False
         in_sel[sel] = True
         out = sel[free_pos]
-        Pj = state.P[out]
-        g = np.where(in_sel, -np.inf, logdet_batch(eye + state.P))
+        m = out.size
+        outs = _Outs.of(state, out)
+        g = np.where(in_sel, -np.inf, state.add_gains())
         n_avail = N - sel.size
         k_short = min(SHORTLIST, n_avail)
         short = np.argpartition(-g, k_short - 1)[:k_short] if k_short < N else np.arange(N)
         short = short[np.argsort(-g[short], kind="stable")]
         tol = 1e-9 * max(1.0, abs(state.value()))
         best_pair = None
-        order: np.ndarray | None = None
-        bounds = [0, k_short]
-        while bounds[-1] < n_avail:
-            bounds.append(min(bounds[-1] + chunk, n_avail))
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-            if lo == 0:
-                block = short
-            else:
-                if order is None:  # the full pass: every other candidate, best adders first
-                    order = np.argsort(-g, kind="stable")[:n_avail]
-                block = order[lo:hi]
-            gains = _pair_gains_d(state, block, out, Pj, eye)
-            k = int(np.argmax(gains))
-            if gains.flat[k] > tol:
-                best_pair = (int(block[k // out.size]), int(k % out.size))
-                break
-            if clock.over():
-                break
+        gains = _pair_gains_d(state, short, outs, tol)
+        k = int(np.argmax(gains))
+        if gains.flat[k] > tol:
+            best_pair = (int(short[k // m]), int(k % m))
+        if best_pair is None and n_avail > k_short and not clock.over():
+            # The full pass: every other candidate, best adders first, in chunks of `chunk`.
+            rest = np.argsort(-g, kind="stable")[k_short:n_avail]
+            for lo in range(0, rest.size, chunk):
+                block = rest[lo : lo + chunk]
+                gains = _pair_gains_d(state, block, outs, tol)
+                k = int(np.argmax(gains))
+                if gains.flat[k] > tol:  # the best swap of the first chunk that improves
+                    best_pair = (int(block[k // m]), int(k % m))
+                    break
+                if clock.over():
+                    break
         if best_pair is None:
             if clock.hit:
                 status = "time_limit"

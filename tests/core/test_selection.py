@@ -16,7 +16,12 @@ from core.robot import load_example
 from core.selection import (
     STATUSES,
     SelectionError,
+    _cholesky_cm,
     _DCriterion,
+    _DState,
+    _logdet_sym,
+    _Outs,
+    _pair_gains_d,
     _problem,
     _work_blocks,
     gram,
@@ -278,3 +283,51 @@ def test_edge_counts_and_time_limited_relaxation():
     r = select_poses(MODEL, big.q_deg, big.kinds, 40, method="relaxation", time_limit_s=0.05)
     assert r.time_limited and r.status == "time_limit" and len(set(r.selected.tolist())) == 40
     assert r.bound is not None and r.bound.logdet_upper >= r.logdet
+
+
+def test_component_major_logdet_and_cholesky_match_slogdet():
+    rng = np.random.default_rng(3)
+    for r in (1, 2, 3, 4, 6):
+        A = rng.standard_normal((40, r, r))
+        S = np.eye(r) + A @ A.transpose(0, 2, 1)
+        ref = np.linalg.slogdet(S)[1]
+        S_cm = np.ascontiguousarray(S.transpose(1, 2, 0))  # (r, r, 40)
+        assert np.allclose(_logdet_sym(S_cm), ref)
+        R, ld = _cholesky_cm(S_cm)
+        assert np.allclose(ld, ref)
+        Rl = np.tril(R.transpose(2, 0, 1))
+        assert np.allclose(Rl @ Rl.transpose(0, 2, 1), S)
+    bad = np.ascontiguousarray(-np.eye(4)[:, :, None].repeat(2, axis=2))  # not PD
+    assert np.all(_logdet_sym(bad) == -np.inf) and np.all(_cholesky_cm(bad)[1] == -np.inf)
+
+
+@pytest.mark.parametrize("r", [1, 3, 6])
+def test_d_state_updates_and_pair_gains_match_direct_determinants(r):
+    rng = np.random.default_rng(r)
+    U = rng.standard_normal((60, r, 7)) / math.sqrt(6)
+    Ut = np.ascontiguousarray(U.transpose(2, 1, 0))
+    sel = np.arange(12)
+    state = _DState(U, Ut, sel[:10], 1e-7)
+    state.update(10, None)
+    state.update(11, 3)  # a swap: Woodbury with an indefinite G
+    sel = np.array([0, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11])
+    X = 1e-7 * np.eye(7) + gram(U, sel)
+    P_ref = np.matmul(U @ np.linalg.inv(X), U.transpose(0, 2, 1))
+    assert np.allclose(state.P.transpose(2, 0, 1), P_ref, atol=1e-9)
+    ld_x = np.linalg.slogdet(X)[1]
+    block = np.arange(12, 60)
+    out = sel[2:]
+    direct = np.array(
+        [
+            [np.linalg.slogdet(X + U[i].T @ U[i] - U[j].T @ U[j])[1] - ld_x for j in out]
+            for i in block
+        ]
+    )
+    exact = _pair_gains_d(state, block, _Outs.of(state, out), -np.inf)
+    assert np.allclose(exact, direct, atol=1e-9)
+    # with a floor, pairs at or below it may be left out (−inf), the others are exact
+    floor = float(np.quantile(direct, 0.7))
+    pruned = _pair_gains_d(state, block, _Outs.of(state, out), floor)
+    kept = np.isfinite(pruned)
+    assert np.all(kept[direct > floor])
+    assert np.allclose(pruned[kept], direct[kept], atol=1e-9)
