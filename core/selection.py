@@ -711,47 +711,36 @@ def _greedy_d(
     return np.array(selected, dtype=int)
 
 
-def _pair_gains_d(state: _DState, block: np.ndarray, outs: _Outs, floor: float) -> np.ndarray:
+def _pair_gains_d(
+    state: _DState, block: np.ndarray, ld_i: np.ndarray, outs: _Outs, floor: float
+) -> np.ndarray:
     """Exact D swap gains ``ln det(X + A_i − A_j) − ln det X`` for i in block, j out (c, m);
     pairs whose gain is certainly ≤ ``floor`` are reported as −inf.
 
     ``det(X + A_i − A_j)/det X = det(I + P_ii) · det(Q_j) · det(I + F_ij)`` (the 2r × 2r
-    determinant by its Schur complement, then the determinant lemma) with
-    ``Q_j = I − P_jj = Z_j⁻ᵀZ_j⁻¹``, ``I + P_ii = R_i R_iᵀ``, ``F_ij = Ỹ_ijᵀỸ_ij`` and
-    ``Ỹ_ij = R_i⁻¹ U_i X⁻¹ U_jᵀ Z_j`` (one product for all pairs). As F ⪰ 0,
-    ``ln det(I + F) ≤ tr F = ‖Ỹ‖²_F``: a tight upper bound for the many pairs that barely
-    interact, so only pairs with ``ln det(I + P_ii) + ln det Q_j + ‖Ỹ‖²_F > floor`` are
-    evaluated exactly. All work is component-major: each step is a vector operation over
-    candidates or pairs.
+    determinant by its Schur complement, then the determinant lemma) with ``Q_j = I − P_jj =
+    Z_j⁻ᵀZ_j⁻¹``, ``F_ij = Y_ijᵀ(I + P_ii)⁻¹Y_ij`` and ``Y_ij = U_i X⁻¹ U_jᵀ Z_j`` (one product
+    for all pairs). As F ⪰ 0 and ``(I + P_ii)⁻¹ ⪯ I``, ``ln det(I + F) ≤ tr F ≤ ‖Y_ij‖²_F``: a
+    tight upper bound for the many pairs that barely interact, so only pairs with
+    ``ln det(I + P_ii) + ln det Q_j + ‖Y_ij‖²_F > floor`` are evaluated exactly.
+    ``ld_i`` is ``ln det(I + P_ii)`` of the block (c,).
     """
     U = state.U
     _, r, L = U.shape
     c, m = block.size, outs.m
-    R, ld_i = _cholesky_cm(state.P[:, :, block] + np.eye(r)[:, :, None])
-    B = (U[block] @ state.Xinv).transpose(1, 0, 2)  # (r, c, L): rows of U_i X⁻¹
-    W = np.empty((r, c, L))
-    for a in range(r):  # forward substitution W = R⁻¹ B, over all candidates at once
-        w = B[a].copy()
-        for b in range(a):
-            w -= R[a, b][:, None] * W[b]
-        W[a] = w / R[a, a][:, None]
-    Y = (W.reshape(r * c, L) @ outs.Uz).reshape(r, c, r, m)  # Ỹ[a, i, s, j]
+    Y = (U[block].reshape(c * r, L) @ outs.XiUz).reshape(c, r, r, m)  # Y[i, a, s, j]
     base = ld_i[:, None] + outs.ld_q[None, :]
-    upper = base + np.einsum("aism,aism->im", Y, Y)
+    upper = base + np.einsum("iasj,iasj->ij", Y, Y)
     gains = np.full((c, m), -np.inf)
     live = np.flatnonzero(upper > floor - _BOUND_MARGIN)
-    if live.size:
+    if live.size:  # few pairs: small stacked products are fine here
         i, j = np.divmod(live, m)
-        Yl = Y[:, i, :, j]  # (p, a, s) for the live pairs
-        F = np.empty((r, r, live.size))
-        for s_ in range(r):  # I + F, upper triangle mirrored
-            for t in range(s_, r):
-                v = np.einsum("pa,pa->p", Yl[:, :, s_], Yl[:, :, t])
-                if t == s_:
-                    v += 1.0
-                F[s_, t] = v
-                F[t, s_] = v
-        gains.flat[live] = base.flat[live] + _logdet_sym(F)
+        Yl = Y[i, :, :, j]  # (p, r, r)
+        Pi = np.eye(r) + state.P[:, :, block[i]].transpose(2, 0, 1)
+        F = np.matmul(Yl.transpose(0, 2, 1), np.linalg.solve(Pi, Yl))
+        gains.flat[live] = base.flat[live] + logdet_batch(
+            np.eye(r) + (F + F.transpose(0, 2, 1)) * 0.5
+        )
     return gains
 
 
@@ -759,12 +748,12 @@ def _pair_gains_d(state: _DState, block: np.ndarray, outs: _Outs, floor: float) 
 class _Outs:
     """The swap-out side of one exchange iteration: the m free selected poses j.
 
-    ``Uz`` (L, r m): ``(Z_jᵀU_j)ᵀ`` with ``Z_j Z_jᵀ = Q_j⁻¹``, ``Q_j = I − P_jj``; ``ld_q`` (m,):
-    ``ln det Q_j`` (Q_j ≻ 0 since X − A_j ⪰ δI).
+    ``XiUz`` (L, r m): ``X⁻¹(Z_jᵀU_j)ᵀ`` with ``Z_j Z_jᵀ = Q_j⁻¹``, ``Q_j = I − P_jj``;
+    ``ld_q`` (m,): ``ln det Q_j`` (Q_j ≻ 0 since X − A_j ⪰ δI).
     """
 
     m: int
-    Uz: np.ndarray
+    XiUz: np.ndarray
     ld_q: np.ndarray
 
     @classmethod
@@ -775,7 +764,7 @@ class _Outs:
         Z = np.linalg.cholesky(np.linalg.inv(Q))
         ld_q = np.linalg.slogdet(Q)[1]
         Uz = np.matmul(Z.transpose(0, 2, 1), state.U[out])  # (m, r, L)
-        return cls(out.size, np.ascontiguousarray(Uz.transpose(2, 1, 0)).reshape(L, -1), ld_q)
+        return cls(out.size, state.Xinv @ Uz.transpose(2, 1, 0).reshape(L, -1), ld_q)
 
 
 def _exchange_d(
@@ -827,7 +816,7 @@ def _exchange_d(
         short = short[np.argsort(-g[short], kind="stable")]
         tol = 1e-9 * max(1.0, abs(state.value()))
         best_pair = None
-        gains = _pair_gains_d(state, short, outs, tol)
+        gains = _pair_gains_d(state, short, g[short], outs, tol)
         k = int(np.argmax(gains))
         if gains.flat[k] > tol:
             best_pair = (int(short[k // m]), int(k % m))
@@ -836,7 +825,7 @@ def _exchange_d(
             rest = np.argsort(-g, kind="stable")[k_short:n_avail]
             for lo in range(0, rest.size, chunk):
                 block = rest[lo : lo + chunk]
-                gains = _pair_gains_d(state, block, outs, tol)
+                gains = _pair_gains_d(state, block, g[block], outs, tol)
                 k = int(np.argmax(gains))
                 if gains.flat[k] > tol:  # the best swap of the first chunk that improves
                     best_pair = (int(block[k // m]), int(k % m))

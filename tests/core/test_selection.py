@@ -323,11 +323,12 @@ def test_d_state_updates_and_pair_gains_match_direct_determinants(r):
             for i in block
         ]
     )
-    exact = _pair_gains_d(state, block, _Outs.of(state, out), -np.inf)
+    ld_i = state.add_gains()[block]
+    exact = _pair_gains_d(state, block, ld_i, _Outs.of(state, out), -np.inf)
     assert np.allclose(exact, direct, atol=1e-9)
     # with a floor, pairs at or below it may be left out (−inf), the others are exact
     floor = float(np.quantile(direct, 0.7))
-    pruned = _pair_gains_d(state, block, _Outs.of(state, out), floor)
+    pruned = _pair_gains_d(state, block, ld_i, _Outs.of(state, out), floor)
     kept = np.isfinite(pruned)
     assert np.all(kept[direct > floor])
     assert np.allclose(pruned[kept], direct[kept], atol=1e-9)
