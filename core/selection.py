@@ -549,6 +549,22 @@ _DPOTRI = scipy.linalg.get_lapack_funcs("potri", (np.zeros(1),))
 _BOUND_MARGIN = 1e-6
 
 
+#: Column block of :func:`_matmul_wide`.
+_WIDE_BLOCK = 4096
+
+
+def _matmul_wide(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for a short A (p × L) and a very wide B (L × n), in column blocks of B.
+
+    Measured about 2× faster than one call for p = 3–27, L = 27, n = 30,000 (single-threaded
+    OpenBLAS): each block's output stays in cache.
+    """
+    out = np.empty((A.shape[0], B.shape[1]))
+    for lo in range(0, B.shape[1], _WIDE_BLOCK):
+        np.matmul(A, B[:, lo : lo + _WIDE_BLOCK], out=out[:, lo : lo + _WIDE_BLOCK])
+    return out
+
+
 def _inv_spd_small(X: np.ndarray) -> np.ndarray:
     """``X⁻¹`` of a small SPD matrix by LAPACK potrf/potri (no wrapper overhead), symmetric.
 
@@ -632,7 +648,7 @@ class _DState:
         """``X⁻¹`` and ``P_ii = Σ_lm U_i[a,l] X⁻¹[l,m] U_i[b,m]`` from scratch."""
         self.Xinv = _inv_spd_small(self.X)
         L, r, N = self.Ut.shape
-        W = (self.Xinv @ self.Ut_flat).reshape(L, r, N)
+        W = _matmul_wide(self.Xinv, self.Ut_flat).reshape(L, r, N)
         for a in range(r):  # upper triangle, mirrored: P stays exactly symmetric
             v = np.einsum("ln,lbn->bn", W[:, a], self.Ut[:, a:])
             self.P[a, a:] = v
@@ -655,7 +671,7 @@ class _DState:
         lam, Q = np.linalg.eigh((G + G.T) * 0.5)
         k = lam.size
         L, r, N = self.Ut.shape
-        C = ((XiVt @ Q).T @ self.Ut_flat).reshape(k, r, N)
+        C = _matmul_wide((XiVt @ Q).T, self.Ut_flat).reshape(k, r, N)
         Cw = C / lam[:, None, None]
         for a in range(r):
             v = np.einsum("kn,kbn->bn", Cw[:, a], C[:, a:])
