@@ -22,7 +22,9 @@ Algorithms (all vectorized over candidates; blocks padded to r = max r_i with ze
   with exact rank-2r gains: D by ``det(X + A_i − A_j)/det X = det(I + P_ii) ·
   det(I − P_jj + P_ijᵀ(I + P_ii)⁻¹P_ij)`` (``P_ab = U_a X⁻¹ U_bᵀ``), A by the 2r Woodbury
   identity, E by λ_min directly. D evaluates the best adders first and then, only when none of
-  them improves, every other candidate, so it stops at a true 1-exchange local optimum; A and E
+  them improves, every other candidate, so it stops at a true 1-exchange local optimum (pairs
+  whose upper bound ``ln det(I + P_ii) + ln det(I − P_jj) + ‖U_i X⁻¹U_jᵀZ_j‖²_F``,
+  ``Z_jZ_jᵀ = (I − P_jj)⁻¹``, rules out an improvement are not evaluated exactly); A and E
   screen pairs by the first-order (concavity) bound ``gain(i, j) ≤ t_i − t_j`` (A:
   ``t_i = tr(X⁻²A_i)``, E: ``t_i = vᵀA_iv``, E also evaluates only a shortlist). Repeats until
   no swap improves (or the time limit).
@@ -547,6 +549,9 @@ _DPOTRI = scipy.linalg.get_lapack_funcs("potri", (np.zeros(1),))
 #: Margin (log units) below the tolerance before the swap-gain bound prunes a pair: the bound
 #: holds exactly, the margin covers rounding (gains are O(0.01–1) in work coordinates).
 _BOUND_MARGIN = 1e-6
+#: Smallest eigenvalue of ``Q_j = I − P_jj`` for which the swap gains are computed in the
+#: coordinates ``Z_j`` with ``Z_jZ_jᵀ = Q_j⁻¹`` (see :class:`_Outs`).
+_Q_MIN = 1e-10
 
 
 #: Column block of :func:`_matmul_wide`.
@@ -739,14 +744,14 @@ def _pair_gains_d(
     for all pairs). As F ⪰ 0 and ``(I + P_ii)⁻¹ ⪯ I``, ``ln det(I + F) ≤ tr F ≤ ‖Y_ij‖²_F``: a
     tight upper bound for the many pairs that barely interact, so only pairs with
     ``ln det(I + P_ii) + ln det Q_j + ‖Y_ij‖²_F > floor`` are evaluated exactly.
-    ``ld_i`` is ``ln det(I + P_ii)`` of the block (c,).
+    ``ld_i`` is ``ln det(I + P_ii)`` of the block (c,). (A j whose Q_j is not safely positive
+    definite is evaluated without the Z_j transformation, see :class:`_Outs`.)
     """
     U = state.U
     _, r, L = U.shape
     c, m = block.size, outs.m
     Y = (U[block].reshape(c * r, L) @ outs.XiUz).reshape(c, r, r, m)  # Y[i, a, s, j]
-    base = ld_i[:, None] + outs.ld_q[None, :]
-    upper = base + np.einsum("iasj,iasj->ij", Y, Y)
+    upper = ld_i[:, None] + outs.bound_q[None, :] + np.einsum("iasj,iasj->ij", Y, Y)
     gains = np.full((c, m), -np.inf)
     live = np.flatnonzero(upper > floor - _BOUND_MARGIN)
     if live.size:  # few pairs: small stacked products are fine here
@@ -754,9 +759,8 @@ def _pair_gains_d(
         Yl = Y[i, :, :, j]  # (p, r, r)
         Pi = np.eye(r) + state.P[:, :, block[i]].transpose(2, 0, 1)
         F = np.matmul(Yl.transpose(0, 2, 1), np.linalg.solve(Pi, Yl))
-        gains.flat[live] = base.flat[live] + logdet_batch(
-            np.eye(r) + (F + F.transpose(0, 2, 1)) * 0.5
-        )
+        S = outs.Qt[j] + (F + F.transpose(0, 2, 1)) * 0.5
+        gains.flat[live] = ld_i[i] + outs.ld_q[j] + logdet_batch(S)
     return gains
 
 
@@ -764,23 +768,36 @@ def _pair_gains_d(
 class _Outs:
     """The swap-out side of one exchange iteration: the m free selected poses j.
 
-    ``XiUz`` (L, r m): ``X⁻¹(Z_jᵀU_j)ᵀ`` with ``Z_j Z_jᵀ = Q_j⁻¹``, ``Q_j = I − P_jj``;
-    ``ld_q`` (m,): ``ln det Q_j`` (Q_j ≻ 0 since X − A_j ⪰ δI).
+    ``XiUz`` (L, r m): ``X⁻¹(Z_jᵀU_j)ᵀ`` with ``Z_j Z_jᵀ = Q_j⁻¹``, ``Q_j = I − P_jj`` (≻ 0 as
+    X − A_j ⪰ δI); ``Qt`` (m, r, r): ``Z_jᵀQ_jZ_j`` (= I); ``ld_q`` (m,): ``ln det Q_j``, and
+    ``bound_q`` (m,) the same. Should rounding leave some Q_j not safely positive definite
+    (λ_min ≤ :data:`_Q_MIN`, only in near-singular designs), that j gets ``Z_j = I``,
+    ``Qt_j = Q_j``, ``ld_q = 0`` and ``bound_q = −tr P_jj`` (as ``ln det S ≤ tr(S − I)``): its
+    gains are then ``ln det(Q_j + T_ij)`` directly, as without the transformation.
     """
 
     m: int
     XiUz: np.ndarray
+    Qt: np.ndarray
     ld_q: np.ndarray
+    bound_q: np.ndarray
 
     @classmethod
     def of(cls, state: _DState, out: np.ndarray) -> _Outs:
         _, r, L = state.U.shape
-        Q = np.eye(r) - state.P[:, :, out].transpose(2, 0, 1)  # (m, r, r)
-        Q = (Q + Q.transpose(0, 2, 1)) * 0.5
-        Z = np.linalg.cholesky(np.linalg.inv(Q))
-        ld_q = np.linalg.slogdet(Q)[1]
+        eye = np.eye(r)
+        P = state.P[:, :, out].transpose(2, 0, 1)  # (m, r, r)
+        Q = eye - (P + P.transpose(0, 2, 1)) * 0.5
+        e, V = np.linalg.eigh(Q)
+        safe = e[:, 0] > _Q_MIN
+        es = np.where(safe[:, None], e, 1.0)
+        Z = np.where(safe[:, None, None], V / np.sqrt(es)[:, None, :], eye)
+        Qt = np.where(safe[:, None, None], eye, Q)
+        ld_q = np.where(safe, np.sum(np.log(es), axis=1), 0.0)
+        bound_q = np.where(safe, ld_q, -np.trace(P, axis1=1, axis2=2))
         Uz = np.matmul(Z.transpose(0, 2, 1), state.U[out])  # (m, r, L)
-        return cls(out.size, state.Xinv @ Uz.transpose(2, 1, 0).reshape(L, -1), ld_q)
+        XiUz = state.Xinv @ Uz.transpose(2, 1, 0).reshape(L, -1)
+        return cls(out.size, XiUz, Qt, ld_q, bound_q)
 
 
 def _exchange_d(

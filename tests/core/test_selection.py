@@ -301,8 +301,10 @@ def test_component_major_logdet_and_cholesky_match_slogdet():
     assert np.all(_logdet_sym(bad) == -np.inf) and np.all(_cholesky_cm(bad)[1] == -np.inf)
 
 
-@pytest.mark.parametrize("r", [1, 3, 6])
-def test_d_state_updates_and_pair_gains_match_direct_determinants(r):
+@pytest.mark.parametrize("r,q_min", [(1, None), (3, None), (6, None), (3, 2.0)])
+def test_d_state_updates_and_pair_gains_match_direct_determinants(r, q_min, monkeypatch):
+    if q_min is not None:  # every Q_j "unsafe": the untransformed fallback of _Outs
+        monkeypatch.setattr("core.selection._Q_MIN", q_min)
     rng = np.random.default_rng(r)
     U = rng.standard_normal((60, r, 7)) / math.sqrt(6)
     Ut = np.ascontiguousarray(U.transpose(2, 1, 0))
