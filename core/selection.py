@@ -800,6 +800,19 @@ class _Outs:
         return cls(out.size, XiUz, Qt, ld_q, bound_q)
 
 
+def _stable_top(g: np.ndarray, k: int) -> np.ndarray:
+    """``np.argsort(-g, kind="stable")[:k]`` without sorting all of g (ties included).
+
+    The prefix holds only values ≥ v, the k-th largest; all of those, taken in index order and
+    sorted stably, are ordered exactly as in the full stable sort.
+    """
+    if k >= g.size:
+        return np.argsort(-g, kind="stable")[:k]
+    v = g[np.argpartition(-g, k - 1)[:k]].min()
+    sub = np.flatnonzero(g >= v)
+    return sub[np.argsort(-g[sub], kind="stable")][:k]
+
+
 def _exchange_d(
     U: np.ndarray,
     Ut: np.ndarray,
@@ -855,9 +868,12 @@ def _exchange_d(
             best_pair = (int(short[k // m]), int(k % m))
         if best_pair is None and n_avail > k_short and not clock.over():
             # The full pass: every other candidate, best adders first, in chunks of `chunk`.
-            rest = np.argsort(-g, kind="stable")[k_short:n_avail]
-            for lo in range(0, rest.size, chunk):
-                block = rest[lo : lo + chunk]
+            # Most passes stop within a chunk or two: sort only a head of the order first.
+            order = _stable_top(g, min(n_avail, k_short + 2 * chunk))
+            for lo in range(k_short, n_avail, chunk):
+                if lo + chunk > order.size and order.size < n_avail:
+                    order = np.argsort(-g, kind="stable")[:n_avail]
+                block = order[lo : lo + chunk]
                 gains = _pair_gains_d(state, block, g[block], outs, tol)
                 k = int(np.argmax(gains))
                 if gains.flat[k] > tol:  # the best swap of the first chunk that improves

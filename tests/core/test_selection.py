@@ -23,6 +23,7 @@ from core.selection import (
     _Outs,
     _pair_gains_d,
     _problem,
+    _stable_top,
     _work_blocks,
     gram,
     logdet_batch,
@@ -334,3 +335,11 @@ def test_d_state_updates_and_pair_gains_match_direct_determinants(r, q_min, monk
     kept = np.isfinite(pruned)
     assert np.all(kept[direct > floor])
     assert np.allclose(pruned[kept], direct[kept], atol=1e-9)
+
+
+def test_stable_top_is_the_stable_argsort_prefix_with_ties():
+    rng = np.random.default_rng(5)
+    g = np.round(rng.standard_normal(500), 1)  # many exact ties
+    g[rng.choice(500, 40, replace=False)] = -np.inf
+    for k in (1, 7, 100, 459, 460, 500):
+        assert np.array_equal(_stable_top(g, k), np.argsort(-g, kind="stable")[:k])
