@@ -33,26 +33,40 @@ def core_noise(noise: Noise | None) -> CoreNoise | None:
         return CoreNoise(position_mm=noise.position_mm, orientation_deg=noise.orientation_deg)
 
 
+def check_joint_counts(
+    model: RobotModel, rows: Sequence[Sequence[float]], loc: tuple[str, ...], field: str | None
+) -> None:
+    """422 at ``loc + (i, field)`` for the first row whose joint count is not the robot's."""
+    n = model.n_joints
+    bad = next((i for i, row in enumerate(rows) if len(row) != n), None)
+    if bad is not None:
+        path = (*loc, bad) if field is None else (*loc, bad, field)
+        raise InputError(
+            path, f"expected {n} joint values (the robot has {n} joints), got {len(rows[bad])}"
+        )
+
+
+def unique_ids(given: Sequence[str | None], where: str, noun: str) -> list[str]:
+    """Ids of a request's items (default: the index as a string); 422 on a repeated one."""
+    ids = [str(i) if item_id is None else item_id for i, item_id in enumerate(given)]
+    first: dict[str, int] = {}
+    for i, item_id in enumerate(ids):
+        if item_id in first:
+            raise InputError(
+                ("body", where, i, "id"),
+                f"{noun} id {item_id!r} is used twice ({where} {first[item_id]} and {i})",
+            )
+        first[item_id] = i
+    return ids
+
+
 def pose_arrays(
     model: RobotModel, poses: Sequence[Pose], where: str
 ) -> tuple[list[str], np.ndarray, np.ndarray]:
     """``(ids, q_deg (N, n), kinds (N,))`` of poses; ids default to the index as a string."""
     n = model.n_joints
-    for i, pose in enumerate(poses):
-        if len(pose.q) != n:
-            raise InputError(
-                ("body", where, i, "q"),
-                f"expected {n} joint values (the robot has {n} joints), got {len(pose.q)}",
-            )
-    ids = [str(i) if p.id is None else p.id for i, p in enumerate(poses)]
-    seen: dict[str, int] = {}
-    for i, pose_id in enumerate(ids):
-        if pose_id in seen:
-            raise InputError(
-                ("body", where, i, "id"),
-                f"pose id {pose_id!r} is used twice (poses {seen[pose_id]} and {i})",
-            )
-        seen[pose_id] = i
+    check_joint_counts(model, [p.q for p in poses], ("body", where), "q")
+    ids = unique_ids([p.id for p in poses], where, "pose")
     q = np.array([p.q for p in poses], dtype=float).reshape(len(poses), n)
     kinds = np.array([p.measure for p in poses], dtype="<U8")
     return ids, q, kinds

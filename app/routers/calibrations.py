@@ -12,7 +12,15 @@ from fastapi.responses import HTMLResponse
 
 from app.analysis import observability
 from app.body import offloaded_body
-from app.convert import core_noise, dependencies_out, finite_or_none, floats, parameter_names
+from app.convert import (
+    check_joint_counts,
+    core_noise,
+    dependencies_out,
+    finite_or_none,
+    floats,
+    parameter_names,
+    unique_ids,
+)
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
@@ -52,23 +60,8 @@ def measurement_set(
     model: RobotModel, items: list[Measurement], where: str
 ) -> tuple[MeasurementSet, list[str]]:
     """The core MeasurementSet of request measurements, with their ids (default: index)."""
-    for i, item in enumerate(items):
-        if len(item.q) != model.n_joints:
-            raise InputError(
-                ("body", where, i, "q"),
-                f"expected {model.n_joints} joint values (the robot has {model.n_joints} joints),"
-                f" got {len(item.q)}",
-            )
-    ids = [str(i) if m.id is None else m.id for i, m in enumerate(items)]
-    first: dict[str, int] = {}
-    for k, measurement_id in enumerate(ids):
-        if measurement_id in first:
-            raise InputError(
-                ("body", where, k, "id"),
-                f"measurement id {measurement_id!r} is used twice ({where} {first[measurement_id]}"
-                f" and {k})",
-            )
-        first[measurement_id] = k
+    check_joint_counts(model, [m.q for m in items], ("body", where), "q")
+    ids = unique_ids([m.id for m in items], where, "measurement")
     with at():
         ms = MeasurementSet.from_lists(
             [m.q for m in items], [m.measure for m in items], [m.value for m in items], where

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter
 
 from app.body import offloaded_body
-from app.convert import floats
+from app.convert import check_joint_counts, floats
 from app.db import Store
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
@@ -67,13 +67,7 @@ async def compensate_targets(
         keys = ("x", "y", "z", "rx", "ry", "rz") if body.match == "pose" else ("x", "y", "z")
         targets = np.array([[getattr(t, k) for k in keys] for t in body.targets], dtype=float)
     if body.q is not None:
-        for i, row in enumerate(body.q):
-            if len(row) != model.n_joints:
-                raise InputError(
-                    ("body", "q", i),
-                    f"expected {model.n_joints} joint values (the robot has {model.n_joints}"
-                    f" joints), got {len(row)}",
-                )
+        check_joint_counts(model, body.q, ("body", "q"), None)
         q_nominal = np.array(body.q, dtype=float)
     with at():
         result = await runner.run(

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.body import offloaded_body
+from app.convert import check_joint_counts
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
 from app.schemas.common import Frame
@@ -25,13 +26,7 @@ async def forward(
             ("body", "q"), f"at most {settings.max_candidates} poses per request, got {len(body.q)}"
         )
     model = await resolve_robot(body, store)
-    bad = next((i for i, row in enumerate(body.q) if len(row) != model.n_joints), None)
-    if bad is not None:
-        raise InputError(
-            ("body", "q", bad),
-            f"expected {model.n_joints} joint values (the robot has {model.n_joints} joints),"
-            f" got {len(body.q[bad])}",
-        )
+    check_joint_counts(model, body.q, ("body", "q"), None)
     with at("q"):
         q = model.check_q(body.q)
     frames = await runner.run("fk", tcp_frames, model, q)
