@@ -33,6 +33,14 @@ def core_noise(noise: Noise | None) -> CoreNoise | None:
         return CoreNoise(position_mm=noise.position_mm, orientation_deg=noise.orientation_deg)
 
 
+def check_count(n: int, limit: int, loc: tuple[str, ...], noun: str) -> None:
+    """422 at ``loc`` when a request holds more than ``limit`` (OBSERVA_MAX_CANDIDATES) items."""
+    if n > limit:
+        raise InputError(
+            loc, f"at most {limit} {noun} per request (OBSERVA_MAX_CANDIDATES), got {n}"
+        )
+
+
 def check_joint_counts(
     model: RobotModel, rows: Sequence[Sequence[float]], loc: tuple[str, ...], field: str | None
 ) -> None:

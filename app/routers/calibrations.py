@@ -13,6 +13,7 @@ from fastapi.responses import HTMLResponse
 from app.analysis import observability
 from app.body import offloaded_body
 from app.convert import (
+    check_count,
     check_joint_counts,
     core_noise,
     dependencies_out,
@@ -28,7 +29,6 @@ from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import Noise, RobotRef, StoredList
-from app.settings import Settings
 from core.estimation import calibrate
 from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
@@ -67,15 +67,6 @@ def measurement_set(
             [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
         )
     return ms, ids
-
-
-def _check_count(n: int, settings: Settings, where: str) -> None:
-    if n > settings.max_candidates:
-        raise InputError(
-            ("body", where),
-            f"at most {settings.max_candidates} measurements per request"
-            f" (OBSERVA_MAX_CANDIDATES), got {n}",
-        )
 
 
 def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
@@ -198,9 +189,13 @@ async def create_calibration(
 ) -> dict[str, Any]:
     """Estimate the parameters from measurements; the result and the calibrated robot are
     stored (committed) before the response returns."""
-    _check_count(len(body.measurements), settings, "measurements")
+    check_count(
+        len(body.measurements), settings.max_candidates, ("body", "measurements"), "measurements"
+    )
     if body.validation is not None:
-        _check_count(len(body.validation), settings, "validation")
+        check_count(
+            len(body.validation), settings.max_candidates, ("body", "validation"), "measurements"
+        )
     model = await resolve_robot(body, store)
     ms, ids = measurement_set(model, body.measurements, "measurements")
     validation = None
@@ -271,7 +266,7 @@ async def create_calibration_csv(
             f" {robot_id!r} has {model.n_joints} joints",
         )
     ids = [str(i) for i in range(ms.n_measurements)]
-    _check_count(len(ids), settings, "file")
+    check_count(len(ids), settings.max_candidates, ("body", "file"), "measurements")
     names = None
     if parameters is not None and parameters.strip():
         names = [p.strip() for p in parameters.split(",") if p.strip()]

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.convert import check_count
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
-from app.errors import InputError, at
+from app.errors import at
 from app.schemas.candidates import CandidatesRequest, CandidatesResponse
 from core.candidates import generate_candidates
 
@@ -18,12 +19,7 @@ async def generate(
 ) -> dict:
     """Joint readings uniform within the joint limits; with ``box``, only poses whose TCP is
     inside it (fewer than ``count`` when the box rejects too many: see ``warnings``)."""
-    if body.count > settings.max_candidates:
-        raise InputError(
-            ("body", "count"),
-            f"at most {settings.max_candidates} candidates per request (OBSERVA_MAX_CANDIDATES),"
-            f" got {body.count}",
-        )
+    check_count(body.count, settings.max_candidates, ("body", "count"), "candidates")
     model = await resolve_robot(body, store)
     box_min = None if body.box is None else body.box.min
     box_max = None if body.box is None else body.box.max

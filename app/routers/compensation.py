@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter
 
 from app.body import offloaded_body
-from app.convert import check_joint_counts, floats
+from app.convert import check_count, check_joint_counts, floats
 from app.db import Store
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
@@ -43,11 +43,8 @@ async def compensate_targets(
     """Commands that bring the calibrated robot's TCP to the targets (or to where the nominal
     model would put it for the nominal commands ``q``)."""
     n_targets = len(body.targets) if body.targets is not None else len(body.q or [])
-    if n_targets > settings.max_candidates:
-        raise InputError(
-            ("body", "targets" if body.targets is not None else "q"),
-            f"at most {settings.max_candidates} targets per request, got {n_targets}",
-        )
+    where = "targets" if body.targets is not None else "q"
+    check_count(n_targets, settings.max_candidates, ("body", where), "targets")
     if n_targets == 0:
         raise InputError(("body",), "no targets given")
     model = await resolve_robot(body, store)

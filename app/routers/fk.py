@@ -5,9 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.body import offloaded_body
-from app.convert import check_joint_counts
+from app.convert import check_count, check_joint_counts
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
-from app.errors import InputError, at
+from app.errors import at
 from app.schemas.common import Frame
 from app.schemas.fk import FKRequest, FKResponse
 from core.kinematics import tcp_frames
@@ -21,10 +21,7 @@ async def forward(
     body: FKRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> FKResponse:
     """``T(q) = Base · A_1 ··· A_n · Tool`` per pose; frames in mm and degrees."""
-    if len(body.q) > settings.max_candidates:
-        raise InputError(
-            ("body", "q"), f"at most {settings.max_candidates} poses per request, got {len(body.q)}"
-        )
+    check_count(len(body.q), settings.max_candidates, ("body", "q"), "poses")
     model = await resolve_robot(body, store)
     check_joint_counts(model, body.q, ("body", "q"), None)
     with at("q"):

@@ -6,9 +6,9 @@ from fastapi import APIRouter
 
 from app.analysis import observability
 from app.body import offloaded_body
-from app.convert import core_noise, parameter_names, pose_arrays
+from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
-from app.errors import InputError, at
+from app.errors import at
 from app.schemas.observability import ObservabilityRequest, ObservabilityResponse
 
 router = APIRouter(prefix="/v1/observability", tags=["observability"])
@@ -20,11 +20,7 @@ async def evaluate(
     body: ObservabilityRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict:
     """O1–O5, logdet, the identifiable parameters, and (with noise) the predicted RMS."""
-    if len(body.poses) > settings.max_candidates:
-        raise InputError(
-            ("body", "poses"),
-            f"at most {settings.max_candidates} poses per request, got {len(body.poses)}",
-        )
+    check_count(len(body.poses), settings.max_candidates, ("body", "poses"), "poses")
     model = await resolve_robot(body, store)
     _ids, q, kinds = pose_arrays(model, body.poses, "poses")
     names = parameter_names(model, body.parameters)

@@ -8,7 +8,14 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 
 from app.body import offloaded_body
-from app.convert import core_noise, finite_or_none, indices_out, parameter_names, pose_arrays
+from app.convert import (
+    check_count,
+    core_noise,
+    finite_or_none,
+    indices_out,
+    parameter_names,
+    pose_arrays,
+)
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
@@ -80,12 +87,7 @@ async def create_selection(
     body: SelectionRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
 ) -> dict[str, Any]:
     """Select ``count`` of the candidates maximizing the criterion; stored before answering."""
-    if len(body.candidates) > settings.max_candidates:
-        raise InputError(
-            ("body", "candidates"),
-            f"at most {settings.max_candidates} candidates per request (OBSERVA_MAX_CANDIDATES),"
-            f" got {len(body.candidates)}",
-        )
+    check_count(len(body.candidates), settings.max_candidates, ("body", "candidates"), "candidates")
     if body.count > len(body.candidates):
         raise InputError(
             ("body", "count"),
