@@ -50,7 +50,7 @@ CONIC_MAX_N = 150
 #: Default time cap (s) of the first-order method.
 FIRST_ORDER_TIME_S = 8.0
 #: Stopping rule, I: ``(f − bound) / f ≤`` this (RMS relative gap about half of it).
-I_GAP = 2e-4
+I_GAP = 5e-4
 #: Stopping rule, D: ``bound − ln det ≤`` this × L.
 D_GAP = 4e-5
 #: Iterations between full-gradient checkpoints (certificate, new working set).

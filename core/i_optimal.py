@@ -345,9 +345,11 @@ class _Outs:
     so one product ``U_i R`` gives every pair's Y, Ŷ and Y T_j.
     """
 
-    ok: np.ndarray  # (m,) j may be swapped out (Q_j safely positive definite)
+    ok: np.ndarray  # (m,) Q_j safely positive definite (else Z_j = I, see _pair_gains)
     rem: np.ndarray  # (m,) f(X − A_j) − f(X), +inf where not ok
     R: np.ndarray  # (L, 3 m r)
+    P: np.ndarray  # (m, r, r) P_j
+    H: np.ndarray  # (m, r, r) H_j
 
     @classmethod
     def of(cls, state: IState, out: np.ndarray) -> _Outs:
@@ -359,7 +361,7 @@ class _Outs:
         Q = eye - (P + P.transpose(0, 2, 1)) * 0.5
         e, V = np.linalg.eigh(Q)
         ok = e[:, 0] > Q_MIN
-        Z = V / np.sqrt(np.where(ok[:, None], e, 1.0))[:, None, :]
+        Z = np.where(ok[:, None, None], V / np.sqrt(np.where(ok[:, None], e, 1.0))[:, None, :], eye)
         T = np.matmul(Z.transpose(0, 2, 1), np.matmul(H, Z))  # (m, r, r)
         rem = np.where(ok, np.trace(T, axis1=1, axis2=2), np.inf)
         Uz = np.matmul(Z.transpose(0, 2, 1), prob.U[out])  # (m, r, L): Z_jᵀ U_j
@@ -367,7 +369,7 @@ class _Outs:
         MUz = state.K @ (prob.W @ KUz)
         KUzT = np.matmul(KUz.reshape(-1, m, r).transpose(1, 0, 2), T).transpose(1, 0, 2)
         R = np.hstack([KUz, MUz, KUzT.reshape(-1, m * r)])
-        return cls(ok, rem, np.ascontiguousarray(R))
+        return cls(ok, rem, np.ascontiguousarray(R), P, H)
 
 
 def _inv_cm(P: np.ndarray) -> np.ndarray:
@@ -385,6 +387,11 @@ def _pair_gains(
     The bound ``g_i + tr(S_i⁻¹(YŶᵀ + ŶYᵀ + Y T_j Yᵀ)) − rem_j``, ``S_i = I + P_i``, replaces
     ``(S_i + YYᵀ)⁻¹`` by ``S_i⁻¹`` (⪰ it; the H term is PSD); it needs two products for all
     pairs: ``U_i [KUz | MUz | KUzT]`` and ``S_i⁻¹U_i KUz``.
+
+    A j whose removal alone would leave X singular (Q_j not safely positive definite: a
+    saturated design, M·r close to L) has no finite rem_j; its pairs are evaluated exactly by
+    the 2r Woodbury identity ``f − f' = tr(G⁻¹ V KWK Vᵀ)``, ``V = [U_i; U_j]``,
+    ``G = diag(I, −I) + V K Vᵀ`` (non-singular, as X + A_i − A_j ⪰ δI), with Z_j = I.
     """
     U = state.prob.U
     _, r, L = U.shape
@@ -397,9 +404,11 @@ def _pair_gains(
     Y, Yh, YT = YY[:, :mr], YY[:, mr : 2 * mr], YY[:, 2 * mr :]
     SY = SUb @ outs.R[:, :mr]
     inter = (SY * (2.0 * Yh + YT)).reshape(c, r, m, r).sum(axis=(1, 3))
-    upper = g[:, None] + inter - outs.rem[None, :]
+    upper = np.where(outs.ok[None, :], g[:, None] + inter - outs.rem[None, :], np.inf)
     gains = np.full((c, m), -np.inf)
     live = np.flatnonzero((upper > floor) & outs.ok[None, :])
+    if not outs.ok.all():
+        _saturated_pairs(state, block, Y, Yh, outs, gains)
     if live.size:
         i, j = np.divmod(live, m)
         pick = (
@@ -419,6 +428,34 @@ def _pair_gains(
         add = np.trace(np.linalg.solve(Pn, Hn), axis1=1, axis2=2)
         gains.flat[live] = add - outs.rem[j]
     return gains, upper
+
+
+def _saturated_pairs(
+    state: IState,
+    block: np.ndarray,
+    Y: np.ndarray,
+    Yh: np.ndarray,
+    outs: _Outs,
+    gains: np.ndarray,
+) -> None:
+    """Exact swap gains into ``gains`` for the outs j that are not ``ok`` (2r Woodbury)."""
+    r = state.prob.U.shape[1]
+    c, m = gains.shape
+    bad = np.flatnonzero(~outs.ok)
+    Yr = Y.reshape(c, r, m, r)[:, :, bad].transpose(0, 2, 1, 3)  # P_ij (c, b, r, r)
+    Yhr = Yh.reshape(c, r, m, r)[:, :, bad].transpose(0, 2, 1, 3)  # H_ij
+    b = bad.size
+    G = np.empty((c, b, 2 * r, 2 * r))
+    G[:, :, :r, :r] = (np.eye(r) + state.P[:, :, block].transpose(2, 0, 1))[:, None]
+    G[:, :, :r, r:] = Yr
+    G[:, :, r:, :r] = Yr.transpose(0, 1, 3, 2)
+    G[:, :, r:, r:] = (outs.P[bad] - np.eye(r))[None]
+    Hm = np.empty_like(G)
+    Hm[:, :, :r, :r] = state.H[:, :, block].transpose(2, 0, 1)[:, None]
+    Hm[:, :, :r, r:] = Yhr
+    Hm[:, :, r:, :r] = Yhr.transpose(0, 1, 3, 2)
+    Hm[:, :, r:, r:] = outs.H[bad][None]
+    gains[:, bad] = np.trace(np.linalg.solve(G, Hm), axis1=2, axis2=3)
 
 
 @dataclass
@@ -537,9 +574,10 @@ def _restarts(
 ) -> tuple[np.ndarray, int, int]:
     """Seeded restarts from the best selection, each polished by exchange; keep improvements.
 
-    Odd restarts (all without z) drop a random 20 % of the free poses (at least 2) and refill
-    greedily without them; even ones draw a start by randomized rounding of z (the free poses
-    with the largest ``ln z_i + Gumbel noise``: a sample without replacement ∝ z).
+    Odd restarts drop a random 20 % of the free poses (at least 2) and refill greedily without
+    them; even ones draw a start by randomized rounding of z (the free poses with the largest
+    ``ln z_i + Gumbel noise``: a sample without replacement ∝ z; uniform without z, i.e. a
+    random start).
     """
     best = np.array(sel, dtype=int)
     best_value = prob.value(best)
@@ -553,8 +591,9 @@ def _restarts(
     for k in range(restarts):
         if clock.over():
             break
-        if z is not None and k % 2 == 0:
-            key = np.log(np.maximum(z[free_idx], 1e-300)) + rng.gumbel(size=free_idx.size)
+        if k % 2 == 0:
+            logz = 0.0 if z is None else np.log(np.maximum(z[free_idx], 1e-300))
+            key = logz + rng.gumbel(size=free_idx.size)
             start = np.concatenate([fixed, free_idx[np.argsort(-key, kind="stable")[:n_free]]])
         else:
             m = min(max(2, int(round(0.2 * n_free))), n_free)

@@ -94,8 +94,9 @@ def check_work_q(model: RobotModel, q_deg: object, field: str = "work.q") -> np.
     """
     try:
         q = model.check_q(q_deg, where=field)
-    except InputError as exc:
-        raise InputError(exc.message, field=exc.field or field) from None
+    except ValueError as exc:  # ModelError: "field[...]: message"
+        where, _, message = str(exc).partition(": ")
+        raise InputError(message or str(exc), field=where if message else field) from None
     if q.shape[0] == 0:
         raise InputError("expected at least one work pose", field=field)
     if q.shape[0] > MAX_WORK_POSES:
