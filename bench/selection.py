@@ -4,6 +4,7 @@ Run from the repository root::
 
     python3 bench/selection.py            # the full table (a few minutes)
     python3 bench/selection.py --quick    # N = 1,000 only
+    python3 bench/selection.py --criterion-i --methods auto   # + the task-space (I) rows
 
 For each robot, measurement kind (``position``: 3 rows per pose; ``xyz``: one coordinate per
 pose, cycling x, y, z — the seed's jig), N candidates (quasi-random, :mod:`core.candidates`) and
@@ -35,6 +36,9 @@ _ARGS.add_argument("--seed", type=int, default=0)
 _ARGS.add_argument("--threads", type=int, default=1, help="BLAS threads")
 _ARGS.add_argument("--criteria", action="store_true", help="also run E and A at N = 1,000")
 _ARGS.add_argument("--repeat", type=int, default=3, help="runs of greedy/exchange (median s)")
+_ARGS.add_argument(
+    "--criterion-i", action="store_true", help="also the task-space (I) rows (bench/selection_i.py)"
+)
 ARGS = _ARGS.parse_args()
 for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, str(ARGS.threads))
@@ -97,6 +101,21 @@ def main() -> None:
                     run_case(model, robot, kinds, cand, n, m, methods, checks)
     if ARGS.criteria:
         run_criteria()
+    if ARGS.criterion_i:
+        import selection_i  # bench/selection_i.py, beside this script
+
+        i_args = argparse.Namespace(
+            quick=ARGS.quick,
+            robots=ARGS.robots,
+            n=ARGS.n,
+            m=ARGS.m,
+            work=200,
+            draws=ARGS.draws,
+            seed=ARGS.seed,
+            threads=ARGS.threads,
+            no_fewest=False,
+        )
+        selection_i.run(i_args, checks)
     print()
     for line in checks:
         print(line)

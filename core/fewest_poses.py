@@ -25,6 +25,7 @@ from core.blas import blas_single_threaded
 from core.errors import SelectionError
 from core.i_bound import RelaxationBound, relaxation_bound
 from core.i_optimal import IState, WorkProblem, select_i, trace_w_inv
+from core.relaxation import project_capped_simplex
 from core.vocabulary import Outcome
 
 #: Time cap (s) of each bisection step's relaxation (a decided step ends much sooner).
@@ -78,7 +79,7 @@ def fewest_poses(
     *,
     prior: np.ndarray | None = None,
     required: np.ndarray | None = None,
-    method: str = "exchange",
+    method: str = "auto",
     seed: int | None = None,
     field: str = "target_rms_mm",
 ) -> FewestPoses:
@@ -91,8 +92,9 @@ def fewest_poses(
     target_rms_mm : τ > 0, mm.
     prior : X0 (L, L) of poses already measured (default 0).
     required : candidate indices that must be selected.
-    method : the search at each count tried: ``"exchange"`` (greedy prefix + exchange) or
-        ``"auto"`` (:func:`core.i_optimal.select_i`'s auto, with restarts).
+    method : the search at each count tried: ``"auto"`` (:func:`core.i_optimal.select_i`'s
+        auto with restarts, guided by the relaxed weights of the nearest count the bisection
+        solved) or ``"exchange"`` (greedy + exchange, faster).
     seed : seed of ``auto``'s restarts.
     field : the request field named in errors.
 
@@ -133,6 +135,7 @@ def fewest_poses(
     lo, hi = req.size, m_greedy  # lo: certified unreachable (or trivially), hi: reachable
     certificate = None
     z_warm = None
+    zs: dict[int, np.ndarray] = {}  # relaxed weights by count, to guide the searches
     while hi - lo > 1:
         mid = (lo + hi) // 2
         b = relaxation_bound(
@@ -146,6 +149,7 @@ def fewest_poses(
             target=T,
         )
         z_warm = b.z
+        zs[mid] = b.z
         if b.bound > T:
             lo, certificate = mid, b
         else:
@@ -158,7 +162,11 @@ def fewest_poses(
         nonlocal tries
         tries += 1
         if method == "auto":
-            sel = select_i(U, W, m, prior=X0, required=req, seed=seed).selected
+            z = None
+            if zs:  # the nearest count's relaxed weights, rescaled to m
+                near = min(zs, key=lambda k: abs(k - m))
+                z = project_capped_simplex(zs[near] * (m / near), float(m))
+            sel = select_i(U, W, m, prior=X0, required=req, seed=seed, z=z).selected
         else:
             sel = select_i(U, W, m, prior=X0, required=req, method="exchange").selected
         rows = U[sel].reshape(-1, L)
