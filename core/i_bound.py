@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -43,7 +45,7 @@ import scipy.linalg
 from core.blas import blas_single_threaded
 from core.errors import SelectionError
 from core.relaxation import RelaxationError, project_capped_simplex, solve_conic
-from core.vocabulary import Outcome
+from core.vocabulary import Outcome, Status
 
 #: Largest N for which ``method="auto"`` solves the conic form.
 CONIC_MAX_N = 150
@@ -165,9 +167,9 @@ def _first_order(
     z0: np.ndarray | None,
     time_limit_s: float,
     max_iter: int,
-    gap_ok: object,
-    decided: object,
-) -> tuple[np.ndarray, float, float, str, int]:
+    gap_ok: Callable[[float, float], bool],
+    decided: Callable[[float, float], bool],
+) -> tuple[np.ndarray, float, float, Status, int]:
     """Projected gradient descent on φ; returns (z, φ(z), best certified lower bound, status,
     iterations). ``gap_ok(phi, lower)`` and ``decided(phi, lower)`` end it early."""
     start = time.perf_counter()
@@ -191,9 +193,11 @@ def _first_order(
                 "the candidates (with the measured poses) do not identify the parameters",
                 field="candidates",
             )
+    assert s_full is not None  # for the type checker: both branches above set it
     lower = rel.certify(phi, s_full, extra)
     best_z, best_phi = z.copy(), phi
-    status, it = "iteration_limit", 0
+    status: Status = "iteration_limit"
+    it = 0
     while it < max_iter:
         if gap_ok(best_phi, lower) or decided(best_phi, lower):
             status = "converged"
@@ -231,6 +235,8 @@ def _first_order(
             if not math.isfinite(phi_try):
                 break
             phi_new, s_new, _ = rel.evaluate(z_try, work)
+            if s_new is None:
+                break
             step, dg = z_try[work] - z[work], -s_new - g
             sy = float(step @ dg)
             alpha = float(step @ step) / sy if sy > 0 else alpha * 4.0
@@ -239,7 +245,10 @@ def _first_order(
             history.append(phi)
             if it >= max_iter or time.perf_counter() - start >= time_limit_s:
                 break
-        phi, s_full, extra = rel.evaluate(z)
+        phi, s_new_full, extra = rel.evaluate(z)
+        if s_new_full is None:
+            break
+        s_full = s_new_full
         lower = max(lower, rel.certify(phi, s_full, extra))
         if phi < best_phi:
             best_z, best_phi = z.copy(), phi
@@ -259,6 +268,7 @@ def _conic(rel: _Relaxed, U: np.ndarray, time_limit_s: float | None) -> tuple[np
     cons = [cp.sum(z) == rel.count, z >= 0, z <= 1]
     if rel.required.size:
         cons.append(z[rel.required] == 1)
+    objective: Any
     if rel.criterion == "I":
         objective = cp.Minimize(cp.matrix_frac(rel.B, X))
     else:
@@ -342,7 +352,7 @@ def relaxation_bound(
         method = "conic" if N <= CONIC_MAX_N else "first_order"
     z = None
     iterations = 0
-    status = "converged"
+    status: Status = "converged"
     if method == "conic":
         try:
             z, iterations = _conic(rel, Uw, time_limit_s)

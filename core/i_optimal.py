@@ -43,7 +43,7 @@ import scipy.linalg
 
 from core.blas import blas_single_threaded
 from core.errors import SelectionError
-from core.vocabulary import Outcome
+from core.vocabulary import Outcome, Status
 
 #: Regularization δ of X in work coordinates (an average M-pose design has X ≈ I there).
 REGULARIZATION = 1e-7
@@ -463,7 +463,7 @@ class _Exchanged:
     selected: np.ndarray
     value: float
     swaps: int
-    status: str
+    status: Status
 
 
 def exchange_i(
@@ -486,7 +486,8 @@ def exchange_i(
     sel = np.array(selected, dtype=int)
     state = IState(prob, sel)
     free_pos = np.arange(n_fixed, sel.size)
-    swaps, status = 0, "converged"
+    swaps = 0
+    status: Status = "converged"
     if free_pos.size == 0 or sel.size >= N:
         return _Exchanged(sel, prob.value(sel), 0, status)
     in_sel = np.zeros(N, dtype=bool)
@@ -678,7 +679,7 @@ def select_i(
     prob = WorkProblem.of(U, np.asarray(W, dtype=float), prior, int(count))
     rng = np.random.default_rng(seed)
     swaps = n_restarts = 0
-    status = "converged"
+    status: Status = "converged"
     sel = greedy_i(prob, count, req, clock)
     greedy_value = prob.value(sel, regularized=False)
     if method != "greedy":

@@ -18,6 +18,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import scipy.optimize
@@ -27,7 +28,7 @@ from core.jacobian import error_propagation
 from core.measurements import Noise
 from core.robot import RobotModel
 from core.task_space import blocks_from_rows
-from core.vocabulary import Outcome
+from core.vocabulary import Outcome, Status
 
 #: Default largest move of a joint value (degrees).
 DEFAULT_STEP_DEG = 10.0
@@ -68,7 +69,9 @@ class _Objective:
         self.W, self.X0 = W, X0
 
     def blocks(self, q_deg: np.ndarray, kinds: np.ndarray) -> np.ndarray:
-        ep = error_propagation(self.model, q_deg, kinds, self.parameters, self.noise)
+        ep = error_propagation(
+            self.model, q_deg, cast(Sequence[str], kinds), self.parameters, self.noise
+        )
         return blocks_from_rows(np.asarray(ep.E), ep.row_pose, kinds)
 
     def value(self, x: np.ndarray) -> float:
@@ -146,20 +149,22 @@ def refine_poses(
     class _Stop(Exception):
         pass
 
-    best = {"x": q0.ravel().copy(), "f": obj.value(q0.ravel())}
-    before = best["f"]
+    before = obj.value(q0.ravel())
+    best_x, best_f = q0.ravel().copy(), before
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        nonlocal best_x, best_f
         f, g = obj.value_grad(x)
-        if f < best["f"]:
-            best["x"], best["f"] = x.copy(), f
+        if f < best_f:
+            best_x, best_f = x.copy(), f
         return f / before, g / before  # relative to the start: scale-free tolerances
 
     def callback(_: np.ndarray) -> None:
         if time.perf_counter() >= deadline:
             raise _Stop
 
-    status, message, iterations = "converged", "", 0
+    status: Status = "converged"
+    message, iterations = "", 0
     try:
         res = scipy.optimize.minimize(
             fun,
@@ -176,7 +181,7 @@ def refine_poses(
             status = "iteration_limit" if res.nit >= MAX_ITER else "converged"
     except _Stop:
         status, message = "time_limit", "stopped at the time limit"
-    x = np.clip(best["x"], lo, hi)
+    x = np.clip(best_x, lo, hi)
     after = obj.value(x)
     if not after <= before:  # never return a worse design
         x, after = q0.ravel().copy(), before
@@ -185,7 +190,7 @@ def refine_poses(
         variance_before_mm2=before,
         variance_after_mm2=after,
         gain=1.0 - math.sqrt(after / before) if before > 0 else 0.0,
-        status=status,  # type: ignore[arg-type]
+        status=status,
         message=message,
         iterations=iterations,
         elapsed_s=time.perf_counter() - start,

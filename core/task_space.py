@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -226,7 +227,7 @@ def information_blocks(
     names = list(model.parameter_names()) if parameters is None else list(parameters)
     if parameters is not None:
         names = model.check_parameter_names(names)
-    ep = error_propagation(model, q, kinds_arr, names, noise)
+    ep = error_propagation(model, q, cast(Sequence[str], kinds_arr), names, noise)
     idf = identify(ep.E, names)
     if parameters is not None and idf.dependent:
         raise SelectionError(
@@ -266,7 +267,7 @@ def prior_information(
     if q.shape[0] == 0:
         return np.zeros((len(parameters), len(parameters)))
     kinds_arr = expand_kinds(kinds if isinstance(kinds, str) else list(kinds), q.shape[0])
-    ep = error_propagation(model, q, kinds_arr, list(parameters), noise)
+    ep = error_propagation(model, q, cast(Sequence[str], kinds_arr), list(parameters), noise)
     X0 = ep.E.T @ ep.E
     return (X0 + X0.T) * 0.5
 
