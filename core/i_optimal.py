@@ -48,7 +48,7 @@ from core.vocabulary import Outcome, Status
 #: Regularization δ of X in work coordinates (an average M-pose design has X ≈ I there).
 REGULARIZATION = 1e-7
 #: Default perturbation restarts of ``auto``.
-DEFAULT_RESTARTS = 12
+DEFAULT_RESTARTS = 8
 #: Best adders evaluated against every free selected pose first in each exchange iteration.
 SHORTLIST = 64
 #: Candidates beyond the selection and the relaxation's support in the restarts' pool (+ 4M).
@@ -575,10 +575,10 @@ def _restarts(
 ) -> tuple[np.ndarray, int, int]:
     """Seeded restarts from the best selection, each polished by exchange; keep improvements.
 
-    Odd restarts drop a random 20 % of the free poses (at least 2) and refill greedily without
-    them; even ones draw a start by randomized rounding of z (the free poses with the largest
-    ``ln z_i + Gumbel noise``: a sample without replacement ∝ z; uniform without z, i.e. a
-    random start).
+    Odd restarts (all without z) drop a random 20 % of the free poses (at least 2) and refill
+    greedily without them; even ones draw a start by randomized rounding of z (the free poses
+    with the largest ``ln z_i + Gumbel noise``: a sample without replacement ∝ z). (Uniformly
+    random starts were tried without z: each needs about M swaps, 3× a perturbation's.)
     """
     best = np.array(sel, dtype=int)
     best_value = prob.value(best)
@@ -592,9 +592,8 @@ def _restarts(
     for k in range(restarts):
         if clock.over():
             break
-        if k % 2 == 0:
-            logz = 0.0 if z is None else np.log(np.maximum(z[free_idx], 1e-300))
-            key = logz + rng.gumbel(size=free_idx.size)
+        if z is not None and k % 2 == 0:
+            key = np.log(np.maximum(z[free_idx], 1e-300)) + rng.gumbel(size=free_idx.size)
             start = np.concatenate([fixed, free_idx[np.argsort(-key, kind="stable")[:n_free]]])
         else:
             m = min(max(2, int(round(0.2 * n_free))), n_free)
