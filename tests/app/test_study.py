@@ -1,4 +1,4 @@
-"""The seed's study: pool, residuals, the Gauss–Newton fast path against calibrate, the
+"""The seed's study: pool, the Gauss–Newton fast path (core.linearized) against calibrate, the
 Cramér–Rao prediction against Monte Carlo, the acceptance claims on a fixed-seed run, outputs
 and the command line."""
 
@@ -20,7 +20,6 @@ from app.study import (
     jig_pose_pool,
     linearize,
     main,
-    measurement_residuals,
     run_study,
     tcp_rms_mm,
     write_outputs,
@@ -69,23 +68,6 @@ def test_random_subsets_are_distinct_and_uniform():
     assert np.allclose(counts / counts.sum(), 1 / 20, atol=0.01)
 
 
-@pytest.mark.parametrize("kind", ["x", "y", "z", "position", "pose"])
-def test_measurement_residuals_sign_and_layout(kind):
-    """Zero at the truth; measured − model ≈ E·(θ_real − θ) to first order (every kind)."""
-    rng = np.random.default_rng(1)
-    q = rng.uniform(-60, 60, size=(12, 6))
-    names = ["j2.a", "j3.d", "j2.theta", "j4.alpha", "tool.z"]
-    truth = NOMINAL.with_parameters(names, NOMINAL.parameter_vector(names) + 1e-6)
-    meas = simulate_measurements(truth, q, kind)
-    r, row_pose, row_comp = measurement_residuals(truth, q, meas.kinds, meas.values)
-    assert np.abs(r).max() < 1e-10
-    r, row_pose, _ = measurement_residuals(NOMINAL, q, meas.kinds, meas.values)
-    ep = error_propagation(NOMINAL, q, kind, names)
-    assert np.array_equal(row_pose, ep.row_pose)
-    lin = ep.E @ np.full(len(names), 1e-6)
-    assert np.allclose(r, lin, rtol=0, atol=1e-3 * np.abs(lin).max())
-
-
 def test_gauss_newton_step_matches_calibrate(setting):
     """The fast path, subset by subset: calibrate's optimum within a few per cent of the RMS."""
     pool, names = setting
@@ -93,7 +75,7 @@ def test_gauss_newton_step_matches_calibrate(setting):
     tcp_real = tcp_positions(REAL, q)
     meas = simulate_measurements(REAL, q, kinds, noise=NOISE, seed=5)
     fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE)
-    lin = linearize(fit.model, q, kinds, meas.values, names, NOISE)
+    lin = linearize(fit.model, meas, names, NOISE)
     rng = np.random.default_rng(2)
     exact, fast = [], []
     for size in (60, 90, 120):
@@ -128,7 +110,7 @@ def test_predicted_rms_matches_monte_carlo(setting):
     for k in range(30):
         meas = simulate_measurements(REAL, q, kinds, noise=NOISE, seed=1000 + k)
         fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE)
-        lin = linearize(fit.model, q, kinds, meas.values, names, NOISE)
+        lin = linearize(fit.model, meas, names, NOISE)
         sq.append(tcp_rms_mm(gauss_newton_subset(lin, subset), q, tcp_real) ** 2)
     assert np.sqrt(np.mean(sq)) == pytest.approx(predicted, rel=0.2)
 
