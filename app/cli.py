@@ -1,9 +1,12 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn) and ``observa study`` (:mod:`app.study`)."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`),
+``observa --version``."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+
+from app.version import __version__
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -26,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="observa",
         description="Observability-optimal measurement poses and robot calibration.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     serve = commands.add_parser(
         "serve",

@@ -13,6 +13,7 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import Depends, FastAPI
+from fastapi.routing import APIRoute
 
 from app import errors
 from app.body import docs_router
@@ -35,6 +36,7 @@ from app.routers import (
 from app.runner import EngineRunner, in_thread
 from app.schemas.common import V1_ERRORS
 from app.settings import Settings, get_settings
+from app.version import __version__
 
 logger = logging.getLogger("observa")
 
@@ -54,6 +56,26 @@ def seed_store(store: Store) -> None:
 
     for name in example_names():
         store.ensure_robot(name, load_example(name).to_dict(), "example")
+
+
+#: Operation ids where the route function's name alone does not say what the operation does,
+#: keyed by method and path (the API's contract, so renaming a function cannot change them).
+OPERATION_IDS: dict[tuple[str, str], str] = {
+    ("POST", "/v1/fk"): "forward_kinematics",
+    ("POST", "/v1/observability"): "evaluate_observability",
+    ("POST", "/v1/candidates"): "generate_candidates",
+    ("POST", "/v1/compensation"): "compensate",
+    ("GET", "/v1/calibrations/{calibration_id}/report"): "get_calibration_report",
+}
+
+
+def operation_id(route: APIRoute) -> str:
+    """The OpenAPI ``operationId`` of ``route``: its function's name (``create_selection``,
+    ``get_calibration``), or :data:`OPERATION_IDS`' entry; a client generator's method name."""
+    for method in sorted(route.methods):
+        if (method, route.path_format) in OPERATION_IDS:
+            return OPERATION_IDS[(method, route.path_format)]
+    return route.name
 
 
 _RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation)
@@ -105,10 +127,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     metadata: dict[str, Any] = {
         "title": "Observa",
-        "version": "0.1.0",
+        "version": __version__,
         "summary": "Observability-optimal measurement poses and robot calibration.",
         "description": DESCRIPTION,
         "default_response_class": FiniteJSONResponse,
+        "generate_unique_id_function": operation_id,
     }
     # /docs from the bundled Swagger UI, not a CDN: a cell controller is often offline.
     app = ObservaAPI(lifespan=lifespan, docs_url=None, redoc_url=None, **metadata)

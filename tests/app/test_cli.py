@@ -40,3 +40,12 @@ def test_study_is_delegated(monkeypatch) -> None:
     monkeypatch.setattr(app.study, "run", run)
     assert cli.main(["study", "--subsets", "7"]) == 3
     assert got == {"subsets": 7}
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.version import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"observa {__version__}"

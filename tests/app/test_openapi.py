@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -113,3 +114,28 @@ def test_worked_examples_are_accepted(make_client, path: str, schema: str) -> No
     example = doc["components"]["schemas"][schema]["examples"][0]
     r = client.post(path, json=example)
     assert r.status_code == 200, r.text
+
+
+#: A readable operation id: snake_case words, no path or method fragments (FastAPI's default
+#: ``create_selection_v1_selections_post`` is what this rules out).
+READABLE_ID = re.compile(r"[a-z]+(_[a-z]+)*")
+PATH_FRAGMENTS = ("v1", "__", "_get", "_post", "_put", "_delete", "_patch", "_id")
+
+
+def test_operation_ids_are_unique_and_readable() -> None:
+    doc = create_app().openapi()
+    ids = [op["operationId"] for item in doc["paths"].values() for op in item.values()]
+    assert len(ids) == len(set(ids)), sorted(ids)
+    for op_id in ids:
+        assert READABLE_ID.fullmatch(op_id), op_id
+        assert not any(f in op_id for f in PATH_FRAGMENTS), op_id
+    paths = doc["paths"]
+    assert paths["/v1/selections"]["post"]["operationId"] == "create_selection"
+    assert paths["/v1/calibrations/{calibration_id}"]["get"]["operationId"] == "get_calibration"
+    assert paths["/v1/fk"]["post"]["operationId"] == "forward_kinematics"
+
+
+def test_document_version_is_the_package_version() -> None:
+    from app.version import __version__
+
+    assert create_app().openapi()["info"]["version"] == __version__
