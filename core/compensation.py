@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -215,7 +216,11 @@ def _solve_path(
         p_s = p0 + s * (p_t - p0)
         r_s = None
         if r_t is not None:
-            r_s = Rotation.from_rotvec(s * phi).as_matrix() @ t0[:, :3, :3] if k < n_stages else r_t
+            r_s = (
+                Rotation.from_rotvec(s * cast(np.ndarray, phi)).as_matrix() @ t0[:, :3, :3]
+                if k < n_stages
+                else r_t
+            )
         last = k == n_stages
         q, pos, ori, its = _solve(
             model,

@@ -166,7 +166,7 @@ def _pose_jacobian_t(
 def error_propagation(
     model: RobotModel,
     q_deg: np.ndarray,
-    kinds: str | Sequence[str] = "position",
+    kinds: str | Sequence[str] | np.ndarray = "position",
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
 ) -> ErrorPropagation:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -196,7 +196,7 @@ class MeasurementSet:
             if isinstance(value, Sequence | np.ndarray) and not isinstance(value, (str, bytes)):
                 nums = list(value)
             else:
-                nums = [value]
+                nums = [cast(float, value)]  # checked by _number below
             if len(nums) != need:
                 plural = "number" if need == 1 else "numbers"
                 raise MeasurementError(

@@ -40,7 +40,9 @@ class Noise:
         )
 
 
-def check_kinds(kinds: str | Sequence[str], n_poses: int, where: str = "measure") -> np.ndarray:
+def check_kinds(
+    kinds: str | Sequence[str] | np.ndarray, n_poses: int, where: str = "measure"
+) -> np.ndarray:
     """Kinds as a string array, shape (N,); one kind broadcasts to every pose."""
     if isinstance(kinds, str):
         if kinds not in KIND_ROWS:

@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -210,7 +210,7 @@ class RobotModel:
             elif owner == "tool":
                 tool[key] = shown
             else:
-                joints[owner][key] = shown
+                joints[cast(int, owner)][key] = shown
         return replace(
             self,
             joints=tuple(Joint(**j) for j in joints),
@@ -228,8 +228,7 @@ class RobotModel:
                 f"{where}: unknown parameter name(s) {unknown} for this {self.convention} robot "
                 f"with {self.n_joints} joints (e.g. 'j1.theta', 'tool.x')"
             )
-        seen: set[str] = set()
-        repeated = sorted({n for n in names if n in seen or seen.add(n)})
+        repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise ModelError(f"{where}: parameter name(s) given more than once: {repeated}")
         return names
@@ -247,7 +246,7 @@ class RobotModel:
     def _get(self, name: str) -> float:
         owner, key = self._split(name)
         holder = self.base if owner == "base" else self.tool if owner == "tool" else None
-        value = getattr(holder if holder is not None else self.joints[owner], key)
+        value = getattr(holder if holder is not None else self.joints[cast(int, owner)], key)
         return math.radians(value) if key in ANGLE_FIELDS else float(value)
 
     # ------------------------------------------------------------------ joint readings
