@@ -286,7 +286,7 @@ def _indices_section(cal: Mapping[str, Any]) -> str:
         return ""
     out = ["<h2>Observability of the measured set</h2>"]
     out.append(
-        "<p>Indices of CONVENTIONS.md over the estimated parameters' columns of E "
+        "<p>Indices of Observa's docs/conventions.md over the estimated parameters' columns of E "
         "(O1: the seed's eq. 16; logdet: D-optimality).</p>"
     )
     out.append(_table(keys, [[_fmt(idx.get(k)) for k in keys]], name_cols=0))
