@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -52,8 +53,20 @@ def at(*loc: str | int) -> Iterator[None]:
         raise
     except ValueError as exc:
         field = getattr(exc, "field", None)
-        where = loc if loc or not isinstance(field, str) else (field,)
+        where = loc if loc or not isinstance(field, str) else field_loc(field)
         raise InputError(("body", *where), str(exc)) from exc
+
+
+_FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def field_loc(field: str) -> tuple[str | int, ...]:
+    """A core error's dotted/indexed field path as a loc: ``"work.q[2][1]"`` → ``("work", "q",
+    2, 1)`` (pydantic's shape, so clients read engine and schema errors alike)."""
+    parts: list[str | int] = []
+    for name, index in _FIELD_PART.findall(field):
+        parts.append(int(index) if index else name)
+    return tuple(parts) or (field,)
 
 
 def _clean(value: Any) -> Any:

@@ -27,6 +27,7 @@ from core.fewest_poses import fewest_poses
 from core.i_bound import RelaxationBound, relaxation_bound
 from core.i_optimal import select_i
 from core.measurements import Noise
+from core.observability import Indices, observability_indices
 from core.refine import Refinement, refine_poses
 from core.robot import RobotModel
 from core.task_space import (
@@ -73,6 +74,7 @@ class TaskSpaceSelection(Outcome):
     predicted_rms_lower_mm : certified lower bound for any selection of ``count`` poses.
     efficiency : lower / predicted (RMS ratio, ≤ 1).
     prior_rms_mm : the same figure with the prior alone (inf without enough of it).
+    indices : observability indices of the selected poses' whitened rows (without the prior).
     bound : the relaxation behind the lower bound.
     work_q_deg : the work poses used (P, n), degrees.
     accuracy : the accuracy map (when asked for).
@@ -88,6 +90,7 @@ class TaskSpaceSelection(Outcome):
     predicted_rms_lower_mm: float
     efficiency: float
     prior_rms_mm: float
+    indices: Indices
     bound: RelaxationBound
     work_q_deg: np.ndarray
     accuracy: AccuracyMap | None
@@ -216,6 +219,7 @@ def select_for_work(
         predicted_rms_lower_mm=lower,
         efficiency=min(1.0, lower / predicted) if predicted > 0 else 1.0,
         prior_rms_mm=math.sqrt(prior_var) if math.isfinite(prior_var) else math.inf,
+        indices=observability_indices(rows, int(m)),
         bound=bound,
         work_q_deg=region.q_deg,
         accuracy=amap,

@@ -23,7 +23,9 @@ from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
+from app.task_space import run_args, task_space_body
 from core.selection import select_poses
+from core.task_space_selection import select_for_work
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
 
@@ -88,7 +90,7 @@ async def create_selection(
 ) -> dict[str, Any]:
     """Select ``count`` of the candidates maximizing the criterion; stored before answering."""
     check_count(len(body.candidates), settings.max_candidates, ("body", "candidates"), "candidates")
-    if body.count > len(body.candidates):
+    if body.count is not None and body.count > len(body.candidates):
         raise InputError(
             ("body", "count"),
             f"count ({body.count}) is larger than the number of candidates"
@@ -97,13 +99,20 @@ async def create_selection(
     model = await resolve_robot(body, store)
     ids, q, kinds = pose_arrays(model, body.candidates, "candidates")
     required = required_indices(ids, body.required)
-    if len(required) > body.count:
+    if body.count is not None and len(required) > body.count:
         raise InputError(
             ("body", "required"),
             f"{len(required)} required candidates do not fit in count ({body.count})",
         )
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
+    if body.criterion == "I":  # task space (issue 13): app/task_space.py converts
+        args, kwargs, keep = run_args(model, body, ids, q, kinds, required, names, limit)
+        with at():
+            result_i = await runner.run("selection", select_for_work, *args, **kwargs)
+        body_out = task_space_body(result_i, ids, keep)
+        return await _store(body, store, body_out)
+    assert body.count is not None  # the request validator requires it for D, E and A
     with at():
         result = await runner.run(
             "selection",
@@ -120,11 +129,12 @@ async def create_selection(
             time_limit_s=limit,
             seed=body.seed,
         )
-    out = {
-        "id": new_id(),
-        **selection_body(result, ids, body.count),
-        "created_at": datetime.now(UTC).isoformat(),
-    }
+    return await _store(body, store, selection_body(result, ids, body.count))
+
+
+async def _store(body: SelectionRequest, store: Any, result_body: dict[str, Any]) -> dict[str, Any]:
+    """Give the body an id and a time, store it with its request, return it."""
+    out = {"id": new_id(), **result_body, "created_at": datetime.now(UTC).isoformat()}
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     out = finite_json(out)
     await in_thread(store.put_result, "selection", out["id"], request, out)

@@ -9,7 +9,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Measure = Literal["pose", "position", "x", "y", "z"]
-Criterion = Literal["D", "E", "A"]
+Criterion = Literal["D", "E", "A", "I"]
 
 #: A finite JSON number (NaN, ±∞, strings and booleans are refused with a 422 naming the field).
 #: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.

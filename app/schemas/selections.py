@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from app.schemas.common import (
     EXAMPLE_Q,
@@ -17,6 +17,7 @@ from app.schemas.common import (
     RobotRef,
     with_example,
 )
+from app.schemas.task_space import AccuracyMapOut, RefinementOut, Work
 
 Method = Literal["auto", "greedy", "exchange", "relaxation"]
 
@@ -42,9 +43,13 @@ class SelectionRequest(RobotRef):
     model_config = with_example(_example)
 
     candidates: list[Pose] = Field(min_length=1, description="The candidate poses (degrees).")
-    count: int = Field(ge=1, description="Number of poses to select (M).")
+    count: int | None = Field(
+        None, ge=1, description="Number of poses to select (M); or give 'target_rms_mm' (I)."
+    )
     criterion: Criterion = Field(
-        "D", description="'D' maximizes logdet (= O1 for fixed M), 'E' σ_L (O3), 'A' trace of C⁻¹."
+        "D",
+        description="'D' maximizes logdet (= O1 for fixed M), 'E' σ_L (O3), 'A' trace of C⁻¹,"
+        " 'I' minimizes the predicted TCP error over the work poses (needs 'work' and 'noise').",
     )
     method: Method = Field(
         "auto",
@@ -65,6 +70,50 @@ class SelectionRequest(RobotRef):
         " which is also the default).",
     )
     seed: int | None = Field(None, ge=0, le=2**63 - 1, description="Random seed (reproducible).")
+    work: Work | None = Field(None, description="I: where the robot works (joint values or box).")
+    target_rms_mm: float | None = Field(
+        None,
+        gt=0,
+        le=1e6,
+        allow_inf_nan=False,
+        description="I: instead of 'count', the fewest poses whose predicted RMS over the work"
+        " poses is at most this, mm.",
+    )
+    measured: list[Pose | PoseId] | None = Field(
+        None,
+        max_length=100_000,
+        description="I: poses already measured (Pose objects, or ids of candidates): their"
+        " information is the prior; the selection adds the next best poses.",
+    )
+    accuracy_map: bool = Field(
+        False, description="I: also answer the predicted TCP σ at every work pose."
+    )
+    refine: bool = Field(
+        False,
+        description="I: also move the selected poses' joint values locally (±10°, within the"
+        " limits) to lower the prediction, and report the gain.",
+    )
+
+    @model_validator(mode="after")
+    def _count_or_target(self) -> SelectionRequest:
+        if self.criterion != "I":
+            extra = [
+                name
+                for name in ("work", "target_rms_mm", "measured")
+                if getattr(self, name) is not None
+            ]
+            if extra:
+                raise ValueError(f"'{extra[0]}' goes with criterion 'I'")
+            if self.count is None:
+                raise ValueError("'count' is required (the number of poses to select)")
+            return self
+        if self.work is None:
+            raise ValueError("criterion 'I' needs 'work' (the poses where the robot works)")
+        if (self.count is None) == (self.target_rms_mm is None):
+            raise ValueError("criterion 'I' takes exactly one of 'count' or 'target_rms_mm'")
+        if self.method == "relaxation":
+            raise ValueError("criterion 'I' runs 'auto', 'greedy' or 'exchange'")
+        return self
 
 
 class Bound(BaseModel):
@@ -107,4 +156,25 @@ class SelectionResponse(BaseModel):
     count: int = Field(description="Poses selected.")
     n_candidates: int = Field(description="Candidates given.")
     warnings: list[str] = Field(description="Anything the client should know.")
+    predicted_rms_mm: float | None = Field(
+        None, description="I: predicted RMS TCP error over the work poses after calibration, mm."
+    )
+    predicted_rms_lower_mm: float | None = Field(
+        None,
+        description="I: certified lower bound on that figure for any selection of 'count' poses.",
+    )
+    efficiency: float | None = Field(
+        None, description="I: predicted_rms_lower_mm / predicted_rms_mm (≤ 1)."
+    )
+    prior_rms_mm: float | None = Field(
+        None, description="I: the same prediction from the measured poses alone (null: none)."
+    )
+    count_lower: int | None = Field(
+        None,
+        description="I with target_rms_mm: no selection of fewer poses reaches the target"
+        " (certified).",
+    )
+    n_work_poses: int | None = Field(None, description="I: work poses the prediction is over.")
+    accuracy_map: AccuracyMapOut | None = Field(None, description="I: on request.")
+    refinement: RefinementOut | None = Field(None, description="I: with 'refine'.")
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from core.jacobian import error_propagation
@@ -158,3 +159,125 @@ def test_any_text_is_a_pose_id(client: TestClient) -> None:
     r = client.post("/v1/selections", json=body)
     assert r.status_code == 200, r.text
     assert "pose #3 / cell A" in r.json()["selected"]
+
+
+# ---------------------------------------------------------------- criterion I (issue 13)
+def _work_q(n: int = 25) -> list[list[float]]:
+    from core.candidates import generate_candidates
+
+    return generate_candidates(load_example("seed"), n, seed=42).q_deg.tolist()
+
+
+NOISE = {"position_mm": 0.02, "orientation_deg": 0.01}
+
+
+def test_criterion_i_predicts_the_work_region_and_certifies_it(client: TestClient) -> None:
+    from core.task_space import predicted_rms_mm, prior_information, work_region
+
+    cands = candidates(client, 150, "position")
+    work_q = _work_q()
+    body = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "count": 12,
+        "criterion": "I",
+        "work": {"q": work_q},
+        "noise": NOISE,
+        "accuracy_map": True,
+        "seed": 1,
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 200, r.text
+    sel = r.json()
+    assert sel["criterion"] == "I" and len(sel["selected"]) == 12
+    # the figure is the Cramér–Rao prediction over the work poses, recomputed here
+    model = load_example("seed")
+    q = np.array([cands[i]["q"] for i in sel["selected_index"]])
+    X = prior_information(model, q, "position", sel["parameters"], _noise())
+    W = work_region(model, np.array(work_q), sel["parameters"]).W
+    np.testing.assert_allclose(sel["predicted_rms_mm"], predicted_rms_mm(W, X), rtol=1e-9)
+    assert 0 < sel["predicted_rms_lower_mm"] <= sel["predicted_rms_mm"]
+    assert sel["efficiency"] == pytest.approx(
+        sel["predicted_rms_lower_mm"] / sel["predicted_rms_mm"]
+    )
+    amap = sel["accuracy_map"]
+    assert len(amap["std_after_mm"]) == len(work_q) == sel["n_work_poses"]
+    assert all(v is None for v in amap["std_before_mm"])  # nothing measured yet
+    assert np.sqrt(np.mean(np.square(amap["std_after_mm"]))) == pytest.approx(
+        sel["predicted_rms_mm"]
+    )
+    assert client.get(f"/v1/selections/{sel['id']}").json() == sel
+    # D on the same candidates predicts worse where the robot works
+    d = client.post(
+        "/v1/selections", json={"robot_id": "seed", "candidates": cands, "count": 12, "seed": 1}
+    ).json()
+    qd = np.array([cands[i]["q"] for i in d["selected_index"]])
+    Xd = prior_information(model, qd, "position", sel["parameters"], _noise())
+    assert predicted_rms_mm(W, Xd) > sel["predicted_rms_mm"]
+
+
+def _noise():
+    from core.measurements import Noise
+
+    return Noise(**NOISE)
+
+
+def test_criterion_i_target_box_and_measured(client: TestClient) -> None:
+    cands = candidates(client, 120, "position")
+    base = {"robot_id": "seed", "candidates": cands, "criterion": "I", "noise": NOISE}
+    work = {"box": {"min": [200, -300, 200], "max": [600, 300, 700]}, "count": 40, "seed": 0}
+    first = client.post("/v1/selections", json={**base, "count": 10, "work": work})
+    assert first.status_code == 200, first.text
+    target = first.json()["predicted_rms_mm"] * 1.1
+    r = client.post("/v1/selections", json={**base, "target_rms_mm": target, "work": work})
+    assert r.status_code == 200, r.text
+    few = r.json()
+    assert few["predicted_rms_mm"] <= target
+    assert few["count_lower"] <= few["count"] <= 10
+    # next best poses: ten candidates (by id) and one pose object already measured
+    ids = [f"c{i}" for i in range(10)]
+    measured = [*ids, {"q": cands[10]["q"], "measure": "pose"}]
+    r = client.post(
+        "/v1/selections",
+        json={**base, "count": 5, "work": work, "measured": measured, "accuracy_map": True},
+    )
+    assert r.status_code == 200, r.text
+    nxt = r.json()
+    assert not set(ids) & set(nxt["selected"])
+    assert nxt["predicted_rms_mm"] < nxt["prior_rms_mm"]
+    amap = nxt["accuracy_map"]
+    assert all(a <= b for a, b in zip(amap["std_after_mm"], amap["std_before_mm"], strict=True))
+
+
+def test_criterion_i_errors_name_the_field(client: TestClient) -> None:
+    cands = candidates(client, 40, "position")
+    work_q = _work_q(5)
+    base = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "criterion": "I",
+        "count": 8,
+        "work": {"q": work_q},
+        "noise": NOISE,
+    }
+    outside = [list(q) for q in work_q]
+    outside[2][1] = 150.0  # joint 2 of the seed robot: ±120°
+    d = _error(client.post("/v1/selections", json={**base, "work": {"q": outside}}))
+    assert d["loc"] == ["body", "work", "q", 2, 1] and "150" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "count": None, "target_rms_mm": 0}))
+    assert d["loc"] == ["body", "target_rms_mm"]
+    d = _error(client.post("/v1/selections", json={**base, "measured": ["c1", "nope"]}))
+    assert d["loc"] == ["body", "measured", 1] and "nope" in d["msg"]
+    d = _error(client.post("/v1/selections", json={k: v for k, v in base.items() if k != "noise"}))
+    assert d["loc"] == ["body", "noise"]
+    d = _error(client.post("/v1/selections", json={**base, "count": None, "target_rms_mm": 1e-5}))
+    assert d["loc"] == ["body", "target_rms_mm"] and "mm" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "work": None}))
+    assert "work" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "target_rms_mm": 0.1}))
+    assert "exactly one" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "criterion": "D"}))
+    assert "'work' goes with criterion 'I'" in d["msg"]
+    far = {"box": {"min": [5e4, 5e4, 5e4], "max": [5.1e4, 5.1e4, 5.1e4]}, "count": 5}
+    d = _error(client.post("/v1/selections", json={**base, "work": far}))
+    assert d["loc"] == ["body", "work", "box"]

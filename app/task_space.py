@@ -1,0 +1,168 @@
+"""Criterion ``I`` of ``POST /v1/selections``: request → one engine call → response body.
+
+The router hands over the validated request with the candidates already converted; this module
+resolves ``measured`` (candidate ids or poses) into the prior, calls
+:func:`core.task_space_selection.select_for_work` and converts its result.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from app.convert import check_joint_counts, core_noise, finite_or_none, floats, indices_out
+from app.errors import InputError
+from app.schemas.selections import SelectionRequest
+from core.robot import RobotModel
+from core.task_space_selection import TaskSpaceSelection, WorkSpec
+
+
+def measured_arrays(
+    model: RobotModel, body: SelectionRequest, ids: list[str], q: np.ndarray, kinds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """``(q (K, n), kinds (K,), candidate positions measured)`` of ``body.measured``.
+
+    An id names a candidate (422 naming the entry when no candidate has it, or it is listed
+    twice); a pose object is taken as given (its joint count checked).
+    """
+    position = {pose_id: i for i, pose_id in enumerate(ids)}
+    rows_q: list[np.ndarray] = []
+    rows_k: list[str] = []
+    used: list[int] = []
+    objects = [m for m in body.measured or [] if not isinstance(m, str)]
+    if objects:
+        check_joint_counts(model, [m.q for m in objects], ("body", "measured"), "q")
+    for k, item in enumerate(body.measured or []):
+        if isinstance(item, str):
+            if item not in position:
+                raise InputError(("body", "measured", k), f"no candidate has the id {item!r}")
+            i = position[item]
+            if i in used:
+                raise InputError(("body", "measured", k), f"candidate {item!r} is listed twice")
+            used.append(i)
+            rows_q.append(q[i])
+            rows_k.append(str(kinds[i]))
+        else:
+            rows_q.append(np.asarray(item.q, dtype=float))
+            rows_k.append(item.measure)
+    n = model.n_joints
+    mq = np.array(rows_q, dtype=float).reshape(len(rows_q), n)
+    return mq, np.array(rows_k, dtype="<U8"), used
+
+
+def work_spec(body: SelectionRequest) -> WorkSpec:
+    work = body.work
+    assert work is not None  # the request validator requires it for criterion I
+    return WorkSpec(
+        q_deg=None if work.q is None else np.asarray(work.q, dtype=float),
+        box_min_mm=None if work.box is None else work.box.min,
+        box_max_mm=None if work.box is None else work.box.max,
+        count=work.count,
+        orientation_mm_per_deg=work.orientation_mm_per_deg,
+        seed=work.seed,
+    )
+
+
+def run_args(
+    model: RobotModel,
+    body: SelectionRequest,
+    ids: list[str],
+    q: np.ndarray,
+    kinds: np.ndarray,
+    required: list[int],
+    names: list[str] | None,
+    time_limit_s: float,
+) -> tuple[tuple[Any, ...], dict[str, Any], list[int]]:
+    """Arguments of :func:`select_for_work`, and the candidate positions it chooses from
+    (the candidates not already measured)."""
+    if body.noise is None:
+        raise InputError(
+            ("body", "noise"),
+            "criterion 'I' predicts the TCP error in mm and needs 'noise' (position_mm,"
+            " orientation_deg)",
+        )
+    mq, mk, used = measured_arrays(model, body, ids, q, kinds)
+    for k, i in enumerate(required):
+        if i in used:
+            raise InputError(
+                ("body", "required", k), f"candidate {ids[i]!r} is also listed as measured"
+            )
+    keep = [i for i in range(len(ids)) if i not in set(used)]
+    if body.count is not None and body.count > len(keep):
+        raise InputError(
+            ("body", "count"),
+            f"count ({body.count}) is larger than the candidates not yet measured ({len(keep)})",
+        )
+    where = {i: k for k, i in enumerate(keep)}
+    args = (model, q[keep], kinds[keep], work_spec(body), core_noise(body.noise))
+    kwargs: dict[str, Any] = {
+        "count": body.count,
+        "target_rms_mm": body.target_rms_mm,
+        "measured_q_deg": mq if len(mq) else None,
+        "measured_kinds": mk if len(mk) else "position",
+        "required": tuple(where[i] for i in required),
+        "parameters": names,
+        "method": body.method,
+        "time_limit_s": time_limit_s,
+        "seed": body.seed,
+        "with_accuracy_map": body.accuracy_map,
+        "refine": body.refine,
+    }
+    return args, kwargs, keep
+
+
+def task_space_body(result: TaskSpaceSelection, ids: list[str], keep: list[int]) -> dict[str, Any]:
+    """The response body (without id/created_at) of a task-space selection."""
+    selected = [keep[int(i)] for i in result.selected]
+    b = result.bound
+    var = result.predicted_rms_mm**2
+    out: dict[str, Any] = {
+        "selected": [ids[i] for i in selected],
+        "selected_index": selected,
+        "indices": indices_out(result.indices),
+        "bound": {
+            "logdet_upper": None,
+            "d_efficiency": None,
+            "method": b.method,
+            "status": b.status,
+            "gap": finite_or_none(b.relaxed - b.bound),
+            "criterion_bound": finite_or_none(b.bound),
+            "criterion_efficiency": finite_or_none(min(1.0, b.bound / var)) if var > 0 else None,
+        },
+        "logdet": finite_or_none(result.indices.logdet),
+        "parameters": list(result.parameters),
+        "unidentifiable": list(result.unidentifiable),
+        "criterion": "I",
+        "method": result.method,
+        "status": result.status,
+        "time_limited": result.status == "time_limit",
+        "iterations": int(result.iterations),
+        "elapsed_s": float(result.elapsed_s),
+        "count": int(result.count),
+        "n_candidates": len(ids),
+        "warnings": [str(w) for w in result.warnings],
+        "predicted_rms_mm": finite_or_none(result.predicted_rms_mm),
+        "predicted_rms_lower_mm": finite_or_none(result.predicted_rms_lower_mm),
+        "efficiency": finite_or_none(result.efficiency),
+        "prior_rms_mm": finite_or_none(result.prior_rms_mm),
+        "count_lower": result.count_lower,
+        "n_work_poses": int(result.work_q_deg.shape[0]),
+    }
+    if result.accuracy is not None:
+        a = result.accuracy
+        out["accuracy_map"] = {
+            "tcp_mm": floats(a.tcp_mm),
+            "std_before_mm": floats(a.std_before_mm),
+            "std_after_mm": floats(a.std_after_mm),
+        }
+    if result.refinement is not None:
+        r = result.refinement
+        out["refinement"] = {
+            "q": floats(r.q_deg),
+            "rms_before_mm": float(np.sqrt(r.variance_before_mm2)),
+            "rms_after_mm": float(np.sqrt(r.variance_after_mm2)),
+            "gain": float(r.gain),
+            "status": r.status,
+        }
+    return out
