@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import qmc
 
+from core.errors import InputError
 from core.kinematics import tcp_positions
 from core.measurements import KINDS, check_kinds
 from core.robot import RobotModel
@@ -65,13 +66,14 @@ def expand_kinds(kinds: str | Sequence[str], n_poses: int, where: str = "measure
             return check_kinds(kinds, n_poses, where)
         if len(kinds) > 1 and set(kinds) <= {"x", "y", "z"}:
             return _cycle(list(kinds), n_poses)
-        raise ValueError(
-            f"{where}: unknown measurement kind {kinds!r}; expected one of {list(KINDS)} or a "
-            "cycle of single coordinates such as 'xyz'"
+        raise InputError(
+            f"unknown measurement kind {kinds!r}; expected one of {list(KINDS)} or a "
+            "cycle of single coordinates such as 'xyz'",
+            field=where,
         )
     pattern = list(kinds)
     if not pattern:
-        raise ValueError(f"{where}: expected at least one measurement kind")
+        raise InputError("expected at least one measurement kind", field=where)
     check_kinds(pattern, len(pattern), where)
     return _cycle(pattern, n_poses)
 
@@ -88,22 +90,25 @@ def _check_box(
         return None
     if box_min_mm is None or box_max_mm is None:
         missing = "box.min" if box_min_mm is None else "box.max"
-        raise ValueError(f"{missing}: a box needs both min and max (3 numbers each, mm)")
+        raise InputError("a box needs both min and max (3 numbers each, mm)", field=missing)
     out = []
     for name, value in (("box.min", box_min_mm), ("box.max", box_max_mm)):
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"{name}: expected 3 numbers (x, y, z in mm)") from None
+            raise InputError("expected 3 numbers (x, y, z in mm)", field=name) from None
         if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name}: expected 3 finite numbers (x, y, z in mm), got {value!r}")
+            raise InputError(
+                f"expected 3 finite numbers (x, y, z in mm), got {value!r}", field=name
+            )
         out.append(arr)
     lo, hi = out
     bad = np.flatnonzero(lo >= hi)
     if bad.size:
         axis = "xyz"[bad[0]]
-        raise ValueError(
-            f"box.max: {axis} must be larger than box.min's ({hi[bad[0]]} <= {lo[bad[0]]} mm)"
+        raise InputError(
+            f"{axis} must be larger than box.min's ({hi[bad[0]]} <= {lo[bad[0]]} mm)",
+            field="box.max",
         )
     return lo, hi
 
@@ -135,15 +140,15 @@ def generate_candidates(
     CandidateSet, with ``generated < requested`` and a warning when the box is too restrictive.
     """
     if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 1:
-        raise ValueError(f"count: expected a positive integer, got {count!r}")
+        raise InputError(f"expected a positive integer, got {count!r}", field="count")
     count = int(count)
     box = _check_box(box_min_mm, box_max_mm)
     if max_draws is None:
         max_draws = max(DRAWS_PER_CANDIDATE * count, 10_000)
     elif isinstance(max_draws, bool) or not isinstance(max_draws, int | np.integer):
-        raise ValueError(f"max_draws: expected a positive integer, got {max_draws!r}")
+        raise InputError(f"expected a positive integer, got {max_draws!r}", field="max_draws")
     if max_draws < count:
-        raise ValueError(f"max_draws: expected at least count ({count}), got {max_draws}")
+        raise InputError(f"expected at least count ({count}), got {max_draws}", field="max_draws")
     expand_kinds(kinds, 1)  # validate before drawing
     limits = model.joint_limits_deg()
     lo, hi = limits[:, 0], limits[:, 1]

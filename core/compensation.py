@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.blas import single_threaded_blas
+from core.errors import CompensationError
 from core.frames import rotation_error_rad, transform_from_frame
 from core.jacobian import pose_jacobian
 from core.kinematics import forward_kinematics
@@ -40,10 +41,6 @@ from core.robot import ModelError, RobotModel
 
 #: Starting configurations tried per target when no nominal command is given.
 DEFAULT_STARTS = 8
-
-
-class CompensationError(ValueError):
-    """A caller mistake in a compensation request; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -90,17 +87,21 @@ def _check_targets(targets: object) -> np.ndarray:
     try:
         arr = np.asarray(targets, dtype=float)
     except (TypeError, ValueError):
-        raise CompensationError("targets: expected numbers, shape (T, 6) or (T, 3)") from None
+        raise CompensationError(
+            "expected numbers, shape (T, 6) or (T, 3)", field="targets"
+        ) from None
     if arr.ndim == 1:
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] not in (3, 6) or arr.shape[0] == 0:
         raise CompensationError(
-            f"targets: expected shape (T, 6) frames or (T, 3) positions, got {arr.shape}"
+            f"expected shape (T, 6) frames or (T, 3) positions, got {arr.shape}", field="targets"
         )
     bad = np.argwhere(~np.isfinite(arr))
     if bad.size:
         i, j = (int(v) for v in bad[0])
-        raise CompensationError(f"targets[{i}][{j}]: expected a finite number, got {arr[i, j]}")
+        raise CompensationError(
+            f"expected a finite number, got {arr[i, j]}", field=f"targets[{i}][{j}]"
+        )
     return arr
 
 
@@ -309,37 +310,40 @@ def _compensate(
     start_time = time.perf_counter()
     warnings: list[str] = []
     if match not in ("auto", "pose", "position"):
-        raise CompensationError(f"match: expected 'auto', 'pose' or 'position', got {match!r}")
+        raise CompensationError(
+            f"expected 'auto', 'pose' or 'position', got {match!r}", field="match"
+        )
     for name, value in (("tolerance_mm", tolerance_mm), ("tolerance_deg", tolerance_deg)):
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise CompensationError(f"{name}: expected a positive number, got {value!r}")
+            raise CompensationError(f"expected a positive number, got {value!r}", field=name)
     if (
         isinstance(max_iterations, bool)
         or not isinstance(max_iterations, int)
         or max_iterations < 1
     ):
         raise CompensationError(
-            f"max_iterations: expected a positive integer, got {max_iterations!r}"
+            f"expected a positive integer, got {max_iterations!r}", field="max_iterations"
         )
     q_cmd = None
     if q_nominal_deg is not None:
         try:
             q_cmd = calibrated.check_q(q_nominal_deg, where="q")
         except ModelError as exc:
-            raise CompensationError(str(exc)) from None
+            raise CompensationError(exc.message, field=exc.field) from None
     if targets_frames is None:
         if q_cmd is None:
             raise CompensationError(
-                "targets: give target frames or positions, or nominal commands q"
+                "give target frames or positions, or nominal commands q", field="targets"
             )
         if nominal is None:
             raise CompensationError(
-                "nominal: the nominal model is needed to know where the nominal commands q go"
+                "the nominal model is needed to know where the nominal commands q go",
+                field="nominal",
             )
         if nominal.n_joints != calibrated.n_joints:
             raise CompensationError(
-                f"nominal: has {nominal.n_joints} joints, the calibrated robot "
-                f"{calibrated.n_joints}"
+                f"has {nominal.n_joints} joints, the calibrated robot {calibrated.n_joints}",
+                field="nominal",
             )
         t_target = forward_kinematics(nominal, q_cmd)
         p_t, r_t = t_target[:, :3, 3], t_target[:, :3, :3]
@@ -347,14 +351,16 @@ def _compensate(
         targets = _check_targets(targets_frames)
         if q_cmd is not None and q_cmd.shape[0] != targets.shape[0]:
             raise CompensationError(
-                f"q: expected one command per target ({targets.shape[0]}), got {q_cmd.shape[0]}"
+                f"expected one command per target ({targets.shape[0]}), got {q_cmd.shape[0]}",
+                field="q",
             )
         if targets.shape[1] == 6:
             t_target = transform_from_frame(targets)
             p_t, r_t = t_target[:, :3, 3], t_target[:, :3, :3]
         elif match == "pose":
             raise CompensationError(
-                "targets: match='pose' needs frames (T, 6) with rx, ry, rz, got positions (T, 3)"
+                "match='pose' needs frames (T, 6) with rx, ry, rz, got positions (T, 3)",
+                field="targets",
             )
         else:
             p_t, r_t = targets, None
@@ -371,7 +377,7 @@ def _compensate(
         start = q_cmd
     else:
         if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
-            raise CompensationError(f"starts: expected a positive integer, got {starts!r}")
+            raise CompensationError(f"expected a positive integer, got {starts!r}", field="starts")
         rng = np.random.default_rng(seed)
         mid = limits.mean(axis=1)
         inits = [np.broadcast_to(mid, (n_targets, limits.shape[0]))]

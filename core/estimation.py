@@ -43,6 +43,7 @@ import scipy.stats
 
 from core.blas import single_threaded_blas
 from core.chain import compile_chain
+from core.errors import EstimationError
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
 from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import error_propagation
@@ -56,6 +57,7 @@ __all__ = [
     "ROBUST_LOSSES",
     "CalibrationResult",
     "EstimationError",
+    "MeasurementError",
     "MeasurementSet",
     "ParameterEstimate",
     "calibrate",
@@ -73,11 +75,6 @@ MAX_REFITS = 4
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
 _MAD_TO_SIGMA = 1.4826
-
-
-class EstimationError(ValueError):
-    """A caller mistake (parameters the measurements cannot identify, too few measurements,
-    measurements that do not fit the model); the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -293,20 +290,22 @@ def _check_inputs(
     where: str = "measurements",
 ) -> None:
     if not isinstance(measurements, MeasurementSet):
-        raise EstimationError(f"{where}: expected a MeasurementSet")
+        raise EstimationError("expected a MeasurementSet", field=where)
     try:
         nominal.check_q(measurements.q_deg, where=f"{where}.q")
     except ModelError as exc:
-        raise EstimationError(str(exc)) from None
+        raise EstimationError(exc.message, field=exc.field) from None
     if robust not in ROBUST_LOSSES:
-        raise EstimationError(f"robust: expected one of {list(ROBUST_LOSSES)}, got {robust!r}")
+        raise EstimationError(
+            f"expected one of {list(ROBUST_LOSSES)}, got {robust!r}", field="robust"
+        )
     if (
         isinstance(max_iterations, bool)
         or int(max_iterations) != max_iterations
         or max_iterations < 1
     ):
         raise EstimationError(
-            f"max_iterations: expected a positive integer, got {max_iterations!r}"
+            f"expected a positive integer, got {max_iterations!r}", field="max_iterations"
         )
 
 
@@ -327,32 +326,35 @@ def _choose_parameters(
         names = model.parameter_names()
         ident = identify(prob.whitened_jacobian(model, names), names)
         if ident.rank == 0:
-            raise EstimationError("measurements: these measurements identify no parameter")
+            raise EstimationError("these measurements identify no parameter", field="measurements")
         if ident.rank >= prob.n_rows:
             raise EstimationError(
-                f"measurements: {len(prob.kinds)} measurements give {prob.n_rows} rows, no more "
+                f"{len(prob.kinds)} measurements give {prob.n_rows} rows, no more "
                 f"than the {ident.rank} parameters they would identify: the rows, not the poses, "
-                "limit what is identified; add measurements (or give fewer 'parameters')"
+                "limit what is identified; add measurements (or give fewer 'parameters')",
+                field="measurements",
             )
         return list(ident.identifiable), False
     try:
         names = model.check_parameter_names(parameters)
     except ModelError as exc:
-        raise EstimationError(str(exc)) from None
+        raise EstimationError(exc.message, field=exc.field) from None
     if not names:
-        raise EstimationError("parameters: expected at least one parameter name")
+        raise EstimationError("expected at least one parameter name", field="parameters")
     if prob.n_rows < len(names):
         raise EstimationError(
-            f"measurements: {len(prob.kinds)} measurements give {prob.n_rows} rows, fewer than "
-            f"the {len(names)} parameters to estimate"
+            f"{len(prob.kinds)} measurements give {prob.n_rows} rows, fewer than "
+            f"the {len(names)} parameters to estimate",
+            field="measurements",
         )
     ident = identify(prob.whitened_jacobian(model, names), names)
     if ident.dependent:
         why = "; ".join(_format_dependency(d) for d in ident.dependent)
         raise EstimationError(
-            f"parameters: {list(ident.unidentifiable)} cannot be identified from these "
+            f"{list(ident.unidentifiable)} cannot be identified from these "
             f"measurements together with the others ({why}); drop them, or omit 'parameters' to "
-            "use the identifiable set"
+            "use the identifiable set",
+            field="parameters",
         )
     return names, True
 
@@ -694,7 +696,3 @@ def predicted_tcp_rms_mm(
 
     j_eval, _ = pose_jacobian(model, q_eval_deg, list(parameters), orientation=False)
     return predicted_rms_mm(e_w, j_eval)
-
-
-# Keep MeasurementError importable from here too: the HTTP layer maps both to 422.
-__all__ += ["MeasurementError"]

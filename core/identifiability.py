@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from core.errors import IdentifiabilityInputError, InputError
+
 #: Default relative tolerance on |R_kk| / |R_00| of the unit-column QR.
 DEFAULT_RTOL = 1e-8
 #: Coefficients of a dependent combination smaller than this (unit columns) are not listed.
@@ -60,25 +62,28 @@ class Identifiability:
         return tuple(d.name for d in self.dependent)
 
 
-class IdentifiabilityError(ValueError):
+class IdentifiabilityError(IdentifiabilityInputError):
     """Parameters a caller asked for cannot be identified from the poses at hand.
 
     ``field`` names the request field at fault (``parameters`` or ``poses``); the message lists
-    each dependent parameter with the combination it is confounded with.
+    each dependent parameter with the combination it is confounded with; ``result`` is the
+    :class:`Identifiability` behind it.
     """
 
     def __init__(self, result: Identifiability, field: str = "parameters") -> None:
         self.result = result
-        self.field = field
         if field == "parameters":
             text = (
-                f"parameters: these poses cannot identify {len(result.dependent)} of the "
+                f"these poses cannot identify {len(result.dependent)} of the "
                 f"requested parameters: {describe_dependencies(result)}; drop them or add "
                 "poses"
             )
         else:
-            text = "poses: these poses identify no parameter at all"
-        super().__init__(text)
+            text = "these poses identify no parameter at all"
+        super().__init__(text, field)
+
+    def __reduce__(self) -> tuple[type, tuple[Identifiability, str | None]]:  # type: ignore[override]
+        return (type(self), (self.result, self.field))
 
 
 def describe_dependencies(result: Identifiability, limit: int = 8) -> str:
@@ -144,11 +149,11 @@ def identify(E: np.ndarray, names: Sequence[str], rtol: float = DEFAULT_RTOL) ->
     E = np.asarray(E, dtype=float)
     names = list(names)
     if E.ndim != 2 or E.shape[1] != len(names):
-        raise ValueError(f"E: expected shape (m, {len(names)}), got {E.shape}")
+        raise InputError(f"expected shape (m, {len(names)}), got {E.shape}", field="E")
     if not np.all(np.isfinite(E)):
-        raise ValueError("E: contains NaN or infinity")
+        raise InputError("contains NaN or infinity", field="E")
     if not (0.0 < rtol < 1.0):
-        raise ValueError(f"rtol: expected a number in (0, 1), got {rtol}")
+        raise InputError(f"expected a number in (0, 1), got {rtol}", field="rtol")
     n_cols = len(names)
     norms = np.linalg.norm(E, axis=0)
     # A column at rounding level (e.g. a tool rotation seen by position rows) has no effect.

@@ -55,9 +55,14 @@ class MeasurementFileError(MeasurementError):
             where.append(f"line {line}")
         if column is not None:
             where.append(f"column {column!r}")
+        # The field of a request is the file as a whole; line and column are data of their own.
         super().__init__(f"{', '.join(where)}: {message}" if where else message)
+        self.detail = message
         self.line = line
         self.column = column
+
+    def __reduce__(self) -> tuple[type, tuple[str, int | None, str | None]]:  # type: ignore[override]
+        return (type(self), (self.detail, self.line, self.column))
 
 
 def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:

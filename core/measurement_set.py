@@ -23,22 +23,19 @@ from typing import Any
 
 import numpy as np
 
+from core.errors import MeasurementError
 from core.measurements import KIND_ROWS, KINDS
 
 #: Number of value columns each kind uses.
 VALUE_COUNT: dict[str, int] = {"pose": 6, "position": 3, "x": 1, "y": 1, "z": 1}
 
 
-class MeasurementError(ValueError):
-    """Measurements are malformed; the message names the field (e.g. ``measurements[3].value``)."""
-
-
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise MeasurementError(f"{where}: expected a number, got {value!r}")
+        raise MeasurementError(f"expected a number, got {value!r}", field=where)
     out = float(value)
     if not math.isfinite(out):
-        raise MeasurementError(f"{where}: expected a finite number, got {out}")
+        raise MeasurementError(f"expected a finite number, got {out}", field=where)
     return out
 
 
@@ -63,17 +60,19 @@ class MeasurementSet:
         try:
             q = np.array(self.q_deg, dtype=float)
         except (TypeError, ValueError):
-            raise MeasurementError("measurements.q: expected numbers, shape (N, n)") from None
+            raise MeasurementError(
+                "expected numbers, shape (N, n)", field="measurements.q"
+            ) from None
         if q.ndim != 2 or q.shape[0] == 0 or q.shape[1] == 0:
             raise MeasurementError(
-                f"measurements.q: expected shape (N, n) with N, n ≥ 1, got {q.shape}"
+                f"expected shape (N, n) with N, n ≥ 1, got {q.shape}", field="measurements.q"
             )
         n_meas = q.shape[0]
         bad = np.argwhere(~np.isfinite(q))
         if bad.size:
             i, j = (int(v) for v in bad[0])
             raise MeasurementError(
-                f"measurements[{i}].q[{j}]: expected a finite angle, got {q[i, j]}"
+                f"expected a finite angle, got {q[i, j]}", field=f"measurements[{i}].q[{j}]"
             )
         if isinstance(self.kinds, str):  # one kind for every measurement
             kinds = np.full(n_meas, self.kinds)
@@ -81,30 +80,34 @@ class MeasurementSet:
             kinds = np.array([str(k) for k in np.asarray(self.kinds, dtype=object).ravel()])
         if kinds.shape != (n_meas,):
             raise MeasurementError(
-                f"measurements.measure: expected {n_meas} kinds (one per measurement), "
-                f"got {kinds.shape[0]}"
+                f"expected {n_meas} kinds (one per measurement), got {kinds.shape[0]}",
+                field="measurements.measure",
             )
         for i, k in enumerate(kinds):
             if k not in KIND_ROWS:
                 raise MeasurementError(
-                    f"measurements[{i}].measure: unknown kind {k!r}; expected one of {list(KINDS)}"
+                    f"unknown kind {k!r}; expected one of {list(KINDS)}",
+                    field=f"measurements[{i}].measure",
                 )
         kinds = kinds.astype("<U8")
         try:
             values = np.array(self.values, dtype=float)
         except (TypeError, ValueError):
-            raise MeasurementError("measurements.value: expected numbers, shape (N, 6)") from None
+            raise MeasurementError(
+                "expected numbers, shape (N, 6)", field="measurements.value"
+            ) from None
         if values.shape != (n_meas, 6):
             raise MeasurementError(
-                f"measurements.value: expected shape ({n_meas}, 6) (NaN-padded), got {values.shape}"
+                f"expected shape ({n_meas}, 6) (NaN-padded), got {values.shape}",
+                field="measurements.value",
             )
         used = np.arange(6)[None, :] < value_counts(kinds)[:, None]
         bad = np.argwhere(used & ~np.isfinite(values))
         if bad.size:
             i, j = (int(v) for v in bad[0])
             raise MeasurementError(
-                f"measurements[{i}].value[{j}]: expected a finite number for {kinds[i]!r}, "
-                f"got {values[i, j]}"
+                f"expected a finite number for {kinds[i]!r}, got {values[i, j]}",
+                field=f"measurements[{i}].value[{j}]",
             )
         values[~used] = np.nan
         for arr in (q, kinds, values):
@@ -161,28 +164,31 @@ class MeasurementSet:
         q_list = list(q)
         n_meas = len(q_list)
         if n_meas == 0:
-            raise MeasurementError(f"{where}: expected at least one measurement")
+            raise MeasurementError("expected at least one measurement", field=where)
         kind_list = [kinds] * n_meas if isinstance(kinds, str) else list(kinds)
         value_list = list(values)
         if len(kind_list) != n_meas or len(value_list) != n_meas:
             raise MeasurementError(
-                f"{where}: expected as many kinds and values as joint readings ({n_meas}), got "
-                f"{len(kind_list)} kinds and {len(value_list)} values"
+                f"expected as many kinds and values as joint readings ({n_meas}), got "
+                f"{len(kind_list)} kinds and {len(value_list)} values",
+                field=where,
             )
         n_joints = None
         q_arr = []
         for i, row in enumerate(q_list):
             if isinstance(row, (str, bytes)) or not isinstance(row, Sequence | np.ndarray):
-                raise MeasurementError(f"{where}[{i}].q: expected a list of joint angles")
+                raise MeasurementError("expected a list of joint angles", field=f"{where}[{i}].q")
             nums = [_number(v, f"{where}[{i}].q[{j}]") for j, v in enumerate(row)]
             if n_joints is None:
                 n_joints = len(nums)
                 if n_joints == 0:
-                    raise MeasurementError(f"{where}[{i}].q: expected at least one joint angle")
+                    raise MeasurementError(
+                        "expected at least one joint angle", field=f"{where}[{i}].q"
+                    )
             elif len(nums) != n_joints:
                 raise MeasurementError(
-                    f"{where}[{i}].q: expected {n_joints} joint angles (as in {where}[0].q), "
-                    f"got {len(nums)}"
+                    f"expected {n_joints} joint angles (as in {where}[0].q), got {len(nums)}",
+                    field=f"{where}[{i}].q",
                 )
             q_arr.append(nums)
         out = np.full((n_meas, 6), np.nan)
@@ -190,7 +196,8 @@ class MeasurementSet:
         for i, (kind, value) in enumerate(zip(kind_list, value_list, strict=True)):
             if not isinstance(kind, str) or kind not in KIND_ROWS:
                 raise MeasurementError(
-                    f"{where}[{i}].measure: unknown kind {kind!r}; expected one of {list(KINDS)}"
+                    f"unknown kind {kind!r}; expected one of {list(KINDS)}",
+                    field=f"{where}[{i}].measure",
                 )
             need = VALUE_COUNT[kind]
             if isinstance(value, Sequence | np.ndarray) and not isinstance(value, (str, bytes)):
@@ -200,7 +207,8 @@ class MeasurementSet:
             if len(nums) != need:
                 plural = "number" if need == 1 else "numbers"
                 raise MeasurementError(
-                    f"{where}[{i}].value: expected {need} {plural} for {kind!r}, got {len(nums)}"
+                    f"expected {need} {plural} for {kind!r}, got {len(nums)}",
+                    field=f"{where}[{i}].value",
                 )
             out[i, :need] = [_number(v, f"{where}[{i}].value[{j}]") for j, v in enumerate(nums)]
             kind_arr.append(kind)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import MeasurementError
+
 #: Rows of the 6-row pose error (dx, dy, dz mm; dphi_x, dphi_y, dphi_z rad) each kind measures.
 KIND_ROWS: dict[str, tuple[int, ...]] = {
     "pose": (0, 1, 2, 3, 4, 5),
@@ -30,7 +32,9 @@ class Noise:
         for name in ("position_mm", "orientation_deg"):
             value = float(getattr(self, name))
             if not math.isfinite(value) or value <= 0:
-                raise ValueError(f"noise.{name}: expected a positive finite number, got {value}")
+                raise MeasurementError(
+                    f"expected a positive finite number, got {value}", field=f"noise.{name}"
+                )
             object.__setattr__(self, name, value)
 
     def row_sigma(self, components: np.ndarray) -> np.ndarray:
@@ -44,18 +48,20 @@ def check_kinds(kinds: str | Sequence[str], n_poses: int, where: str = "measure"
     """Kinds as a string array, shape (N,); one kind broadcasts to every pose."""
     if isinstance(kinds, str):
         if kinds not in KIND_ROWS:
-            raise ValueError(
-                f"{where}: unknown measurement kind {kinds!r}; expected one of {list(KINDS)}"
+            raise MeasurementError(
+                f"unknown measurement kind {kinds!r}; expected one of {list(KINDS)}", field=where
             )
         return np.full(n_poses, kinds, dtype="<U8")
     arr = np.asarray(list(kinds), dtype=object)
     if arr.shape != (n_poses,):
-        raise ValueError(f"{where}: expected {n_poses} measurement kinds, got {arr.shape[0]}")
+        raise MeasurementError(
+            f"expected {n_poses} measurement kinds, got {arr.shape[0]}", field=where
+        )
     bad = np.flatnonzero(~np.isin(arr, KINDS))
     if bad.size:
-        raise ValueError(
-            f"{where}[{bad[0]}]: unknown measurement kind {arr[bad[0]]!r}; expected "
-            f"one of {list(KINDS)}"
+        raise MeasurementError(
+            f"unknown measurement kind {arr[bad[0]]!r}; expected one of {list(KINDS)}",
+            field=f"{where}[{bad[0]}]",
         )
     return arr.astype("<U8")
 

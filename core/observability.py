@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
 from core.jacobian import error_propagation, pose_jacobian
 from core.measurements import Noise
@@ -54,7 +55,7 @@ def indices_from_singular_values(singular_values: np.ndarray, n_poses: int) -> I
     """All indices from the singular values (any order) of E over ``n_poses`` poses."""
     s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if s.size == 0:
-        raise ValueError("singular_values: E has no columns")
+        raise InputError("E has no columns", field="singular_values")
     # Rounding-level singular values are zeros: E is rank-deficient, not barely observable.
     s = np.where(s > RANK_RTOL * s[0], s, 0.0)
     smin, smax = float(s[-1]), float(s[0])
@@ -83,11 +84,11 @@ def observability_indices(E: np.ndarray, n_poses: int, scale: np.ndarray | None 
     """
     E = np.asarray(E, dtype=float)
     if E.ndim != 2:
-        raise ValueError(f"E: expected a 2-D array, got shape {E.shape}")
+        raise InputError(f"expected a 2-D array, got shape {E.shape}", field="E")
     if scale is not None:
         scale = np.asarray(scale, dtype=float)
         if scale.shape != (E.shape[1],) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ValueError(f"scale: expected {E.shape[1]} positive finite numbers")
+            raise InputError(f"expected {E.shape[1]} positive finite numbers", field="scale")
         E = E * scale[None, :]
     s = np.linalg.svd(E, compute_uv=False)
     if s.size < E.shape[1]:  # fewer rows than columns: the missing σ are 0
@@ -115,7 +116,9 @@ def parameter_covariance(E_w: np.ndarray) -> np.ndarray:
     """``C = (E_wᵀ E_w)⁻¹`` for whitened E (units: parameter units squared), via SVD."""
     u, s, vt = np.linalg.svd(np.asarray(E_w, dtype=float), full_matrices=False)
     if s.size == 0 or s.min() <= s.max() * 1e-13:
-        raise ValueError("E: the parameters are not identifiable from these rows (EᵀE singular)")
+        raise IdentifiabilityInputError(
+            "the parameters are not identifiable from these rows (EᵀE singular)", field="E"
+        )
     return (vt.T / s**2) @ vt
 
 

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from core.errors import ModelError
+
 CONVENTIONS = ("dh_hayati", "mdh")
 FRAME_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
 JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
@@ -24,17 +26,13 @@ JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
 ANGLE_FIELDS = frozenset({"theta", "alpha", "beta", "rx", "ry", "rz"})
 
 
-class ModelError(ValueError):
-    """A robot model, or an input checked against it, is malformed. The message names the field."""
-
-
 def _finite(value: Any, where: str) -> float:
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise ModelError(f"{where}: expected a number, got {value!r}") from None
+        raise ModelError(f"expected a number, got {value!r}", field=where) from None
     if not math.isfinite(out):
-        raise ModelError(f"{where}: expected a finite number, got {out}")
+        raise ModelError(f"expected a finite number, got {out}", field=where)
     return out
 
 
@@ -59,7 +57,9 @@ class Frame:
         data = dict(data or {})
         unknown = sorted(set(data) - set(FRAME_FIELDS))
         if unknown:
-            raise ModelError(f"{where}: unknown field(s) {unknown}; expected {list(FRAME_FIELDS)}")
+            raise ModelError(
+                f"unknown field(s) {unknown}; expected {list(FRAME_FIELDS)}", field=where
+            )
         return cls(**{k: _finite(v, f"{where}.{k}") for k, v in data.items()})
 
     def to_dict(self) -> dict[str, float]:
@@ -87,17 +87,19 @@ class Joint:
             if value is not None:
                 object.__setattr__(self, name, _finite(value, name))
         if self.min is not None and self.max is not None and self.min > self.max:
-            raise ModelError(f"joint limits: min ({self.min}) is greater than max ({self.max})")
+            raise ModelError(
+                f"joint limits: min ({self.min}) is greater than max ({self.max})", field="min"
+            )
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "joint") -> Joint:
         """Build from ``{"theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}``."""
         if not isinstance(data, Mapping):
-            raise ModelError(f"{where}: expected an object, got {type(data).__name__}")
+            raise ModelError(f"expected an object, got {type(data).__name__}", field=where)
         allowed = set(JOINT_FIELDS) | {"min", "max"}
         unknown = sorted(set(data) - allowed)
         if unknown:
-            raise ModelError(f"{where}: unknown field(s) {unknown}; expected {sorted(allowed)}")
+            raise ModelError(f"unknown field(s) {unknown}; expected {sorted(allowed)}", field=where)
         values: dict[str, Any] = {}
         for k, v in data.items():
             if k in ("min", "max") and v is None:
@@ -106,7 +108,9 @@ class Joint:
         try:
             return cls(**values)
         except ModelError as exc:
-            raise ModelError(f"{where}: {exc}") from None
+            raise ModelError(
+                exc.message, field=f"{where}.{exc.field}" if exc.field else where
+            ) from None
 
     def to_dict(self) -> dict[str, float | None]:
         """Joint fields in degrees and mm; limits only when set."""
@@ -131,18 +135,21 @@ class RobotModel:
     def __post_init__(self) -> None:
         if self.convention not in CONVENTIONS:
             raise ModelError(
-                f"convention: unknown convention {self.convention!r}; expected one of "
-                f"{list(CONVENTIONS)}"
+                f"unknown convention {self.convention!r}; expected one of {list(CONVENTIONS)}",
+                field="convention",
             )
         object.__setattr__(self, "joints", tuple(self.joints))
         if len(self.joints) == 0:
-            raise ModelError("joints: a robot needs at least one joint")
+            raise ModelError("a robot needs at least one joint", field="joints")
         for i, joint in enumerate(self.joints):
             if not isinstance(joint, Joint):
-                raise ModelError(f"joints[{i}]: expected a Joint, got {type(joint).__name__}")
+                raise ModelError(
+                    f"expected a Joint, got {type(joint).__name__}", field=f"joints[{i}]"
+                )
             if self.convention == "mdh" and joint.beta != 0.0:
                 raise ModelError(
-                    f"joints[{i}].beta: must be 0 in the 'mdh' convention, got {joint.beta}"
+                    f"must be 0 in the 'mdh' convention, got {joint.beta}",
+                    field=f"joints[{i}].beta",
                 )
 
     # ------------------------------------------------------------------ construction and I/O
@@ -150,10 +157,10 @@ class RobotModel:
     def from_dict(cls, data: Mapping[str, Any]) -> RobotModel:
         """Build from the API's ``Robot`` shape (CONVENTIONS.md units)."""
         if not isinstance(data, Mapping):
-            raise ModelError(f"robot: expected an object, got {type(data).__name__}")
+            raise ModelError(f"expected an object, got {type(data).__name__}", field="robot")
         joints = data.get("joints")
         if not isinstance(joints, Sequence) or isinstance(joints, str):
-            raise ModelError("joints: expected a list of joints")
+            raise ModelError("expected a list of joints", field="joints")
         return cls(
             name=str(data.get("name", "robot")),
             convention=str(data.get("convention", "")),
@@ -199,7 +206,7 @@ class RobotModel:
         """A copy with ``names`` set to ``values`` (internal units: mm, radians)."""
         values = np.asarray(values, dtype=float)
         if values.shape != (len(names),):
-            raise ModelError(f"values: expected shape ({len(names)},), got {values.shape}")
+            raise ModelError(f"expected shape ({len(names)},), got {values.shape}", field="values")
         joints = [dict(j.__dict__) for j in self.joints]
         base, tool = self.base.to_dict(), self.tool.to_dict()
         for name, value in zip(names, values, strict=True):
@@ -225,13 +232,14 @@ class RobotModel:
         unknown = [n for n in names if n not in known]
         if unknown:
             raise ModelError(
-                f"{where}: unknown parameter name(s) {unknown} for this {self.convention} robot "
-                f"with {self.n_joints} joints (e.g. 'j1.theta', 'tool.x')"
+                f"unknown parameter name(s) {unknown} for this {self.convention} robot "
+                f"with {self.n_joints} joints (e.g. 'j1.theta', 'tool.x')",
+                field=where,
             )
         seen: set[str] = set()
         repeated = sorted({n for n in names if n in seen or seen.add(n)})
         if repeated:
-            raise ModelError(f"{where}: parameter name(s) given more than once: {repeated}")
+            raise ModelError(f"parameter name(s) given more than once: {repeated}", field=where)
         return names
 
     def _split(self, name: str) -> tuple[int | str, str]:
@@ -242,7 +250,7 @@ class RobotModel:
             index = int(owner[1:]) - 1
             if 0 <= index < self.n_joints:
                 return index, key
-        raise ModelError(f"parameters: unknown parameter name {name!r}")
+        raise ModelError(f"unknown parameter name {name!r}", field="parameters")
 
     def _get(self, name: str) -> float:
         owner, key = self._split(name)
@@ -262,19 +270,20 @@ class RobotModel:
         try:
             q = np.asarray(q_deg, dtype=float)
         except (TypeError, ValueError):
-            raise ModelError(f"{where}: expected numbers, shape (N, {self.n_joints})") from None
+            raise ModelError(f"expected numbers, shape (N, {self.n_joints})", field=where) from None
         if q.ndim == 1:
             q = q[None, :]
         if q.ndim != 2 or q.shape[1] != self.n_joints:
             raise ModelError(
-                f"{where}: expected {self.n_joints} joint values per pose (the robot has "
-                f"{self.n_joints} joints), got shape {q.shape}"
+                f"expected {self.n_joints} joint values per pose (the robot has "
+                f"{self.n_joints} joints), got shape {q.shape}",
+                field=where,
             )
         bad = ~np.isfinite(q)
         if bad.any():
             pose, joint = (int(v) for v in np.argwhere(bad)[0])
             raise ModelError(
-                f"{where}[{pose}][{joint}]: expected a finite angle, got {q[pose, joint]}"
+                f"expected a finite angle, got {q[pose, joint]}", field=f"{where}[{pose}][{joint}]"
             )
         return q
 
@@ -297,8 +306,8 @@ def load_example(name: str = "seed", variant: str = "nominal") -> RobotModel:
     examples = _examples()
     if name not in examples:
         raise ModelError(
-            f"name: unknown example robot {name!r}; expected one of {sorted(examples)}"
+            f"unknown example robot {name!r}; expected one of {sorted(examples)}", field="name"
         )
     if variant not in ("nominal", "real"):
-        raise ModelError(f"variant: expected 'nominal' or 'real', got {variant!r}")
+        raise ModelError(f"expected 'nominal' or 'real', got {variant!r}", field="variant")
     return RobotModel.from_dict(examples[name][variant])

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import InputError
 from core.frames import matrix_from_rpy_rad, rpy_rad_from_matrix
 from core.kinematics import forward_kinematics
 from core.measurement_set import MeasurementSet
@@ -85,9 +86,13 @@ def simulate(
     n_meas = q.shape[0]
     kinds_arr = check_kinds(kinds, n_meas)
     if not (0.0 <= float(outlier_fraction) <= 1.0):
-        raise ValueError(f"outlier_fraction: expected a number in [0, 1], got {outlier_fraction}")
+        raise InputError(
+            f"expected a number in [0, 1], got {outlier_fraction}", field="outlier_fraction"
+        )
     if not np.isfinite(outlier_mm) or outlier_mm < 0:
-        raise ValueError(f"outlier_mm: expected a non-negative finite number, got {outlier_mm}")
+        raise InputError(
+            f"expected a non-negative finite number, got {outlier_mm}", field="outlier_mm"
+        )
     if rng is None:
         rng = np.random.default_rng(seed)
     exact = exact_values(real, q, kinds_arr)
