@@ -20,7 +20,7 @@ from app.db import Store
 from app.deps import require_api_key
 from app.docs import install_offline_docs
 from app.metrics import Metrics, MetricsMiddleware
-from app.middleware import BodyLimitMiddleware, LazyCORSMiddleware
+from app.middleware import BodyLimitMiddleware, LazyCORSMiddleware, RequestIdMiddleware
 from app.responses import FiniteJSONResponse
 from app.routers import (
     calibrations,
@@ -44,7 +44,8 @@ Where to measure a robot for calibration, and the calibration itself.
 Units everywhere: **mm** and **degrees**. Every request that takes `robot` (an inline model) also
 takes `robot_id` of a stored one; the seed paper's robot is stored as `seed`.
 Errors: 422 with the field path and a sentence, 404 unknown ids, 413 over the body limit,
-401 without the API key (when `OBSERVA_API_KEY` is set).
+401 without the API key (when `OBSERVA_API_KEY` is set); 500 is a defect of the service and
+carries a `request_id` (also in the `X-Request-ID` header of every response) to quote.
 """
 
 
@@ -123,6 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(BodyLimitMiddleware)
     app.add_middleware(LazyCORSMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
+    app.add_middleware(RequestIdMiddleware)  # outermost: every answer carries the id
     return app
 
 

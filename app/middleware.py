@@ -1,15 +1,48 @@
-"""ASGI middleware configured from the settings the lifespan put on ``app.state``:
-the request body limit (413) and CORS (closed unless ``OBSERVA_CORS_ORIGINS`` is set)."""
+"""ASGI middleware: a request id on every request and response, and, configured from the
+settings the lifespan put on ``app.state``, the request body limit (413) and CORS (closed unless
+``OBSERVA_CORS_ORIGINS`` is set)."""
 
 from __future__ import annotations
 
 import json
+import re
+import uuid
 
 from starlette.exceptions import HTTPException
 from starlette.middleware.cors import CORSMiddleware
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.settings import Settings
+
+#: A well-formed incoming ``X-Request-ID`` (kept); anything else is replaced by a fresh id.
+REQUEST_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._:-]{0,127}")
+
+
+class RequestIdMiddleware:
+    """Gives every HTTP request an id: the client's ``X-Request-ID`` when well-formed
+    (:data:`REQUEST_ID_PATTERN`), else a random hex id. It is put on ``request.state.request_id``
+    (the 500 handler reports and logs it) and answered in the ``X-Request-ID`` header."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        given = next((v for k, v in scope.get("headers", ()) if k == b"x-request-id"), b"")
+        text = given.decode("latin-1")
+        rid = text if REQUEST_ID_PATTERN.fullmatch(text) else uuid.uuid4().hex
+        scope.setdefault("state", {})["request_id"] = rid
+        header = (b"x-request-id", rid.encode())
+
+        async def send_with_id(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = [h for h in message.get("headers", ()) if h[0].lower() != header[0]]
+                message = {**message, "headers": [*headers, header]}
+            await send(message)
+
+        await self.app(scope, receive, send_with_id)
 
 
 def _settings(scope: Scope) -> Settings | None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import functools
 import multiprocessing
+import pickle
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -22,42 +23,36 @@ from typing import Any, TypeVar
 import anyio.to_thread
 from anyio import CapacityLimiter
 
+from app.errors import EngineDefect, EngineUnavailableError
 from app.metrics import Metrics
+from core.errors import InputError
 
 T = TypeVar("T")
 
+__all__ = ["EngineDefect", "EngineRunner", "EngineUnavailableError", "guarded", "in_thread"]
 
-class EngineValueError(ValueError):
-    """A core input error re-raised in a plain, picklable form (worker processes send it back).
 
-    ``field`` is the request field at fault when the core error names one (e.g. core's
-    ``IdentifiabilityError.field``), else None.
-    """
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        super().__init__(message)
-        self.field = field
-
-    def __reduce__(self) -> tuple[type, tuple[str, str | None]]:
-        return (type(self), (str(self), self.field))
+def _picklable(exc: BaseException) -> bool:
+    try:
+        pickle.loads(pickle.dumps(exc))
+    except Exception:  # noqa: BLE001 - any failure means it cannot cross a process boundary
+        return False
+    return True
 
 
 def guarded(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """``fn(*args, **kwargs)``, with any ``ValueError`` but the app's own turned into
-    :class:`EngineValueError` (core errors may carry unpicklable state)."""
-    from app.errors import InputError
-
+    """``fn(*args, **kwargs)``. An :class:`core.errors.InputError` propagates as it is (→ 422;
+    core/errors.py makes every subclass picklable); any other exception is a defect and
+    becomes :class:`EngineDefect` (→ 500), which carries the original traceback as text out
+    of a worker process whatever the original exception holds."""
     try:
         return fn(*args, **kwargs)
-    except (InputError, EngineValueError):
-        raise
-    except ValueError as exc:
-        field = getattr(exc, "field", None)
-        raise EngineValueError(str(exc), field if isinstance(field, str) else None) from None
-
-
-class EngineUnavailableError(RuntimeError):
-    """A worker process died (e.g. killed for memory); the pool was restarted: retry (503)."""
+    except InputError as exc:
+        if _picklable(exc):
+            raise
+        raise EngineDefect.of(exc) from exc
+    except Exception as exc:
+        raise EngineDefect.of(exc) from exc
 
 
 def warm_up() -> bool:
@@ -96,7 +91,8 @@ class EngineRunner:
             self._pool = None
 
     async def run(self, operation: str, fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-        """``fn(*args, **kwargs)`` off the event loop; a ``ValueError`` propagates (→ 422)."""
+        """``fn(*args, **kwargs)`` off the event loop; an ``InputError`` propagates (→ 422),
+        any other exception as :class:`EngineDefect` (→ 500)."""
         call = functools.partial(guarded, fn, *args, **kwargs)
         start = time.perf_counter()
         try:
@@ -112,7 +108,7 @@ class EngineRunner:
                         " please retry"
                     ) from None
             return await anyio.to_thread.run_sync(call, limiter=self.limiter)
-        except ValueError:
+        except InputError:
             self.metrics.engine_errors.labels(operation).inc()
             raise
         finally:

@@ -89,7 +89,7 @@ def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
             list(result.parameters),
             job.noise,
         )
-    except ValueError as exc:  # stated in the result, never hidden
+    except InputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
     return result, analysis, note
 

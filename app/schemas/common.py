@@ -175,9 +175,17 @@ class Problem(BaseModel):
     detail: str = Field(description="What went wrong, in a sentence.")
 
 
+class Defect(BaseModel):
+    """A defect of the service (500): never caused by the request; quote the id when reporting."""
+
+    detail: str = Field(description="A generic sentence (no trace, no path).")
+    request_id: str = Field(description="The request's id, also in the X-Request-ID header.")
+
+
 #: Error responses every /v1 route can give (documented in the OpenAPI document).
 V1_ERRORS: dict[int | str, dict[str, Any]] = {
     401: {"model": Problem, "description": "Missing or wrong API key (when one is configured)."},
     404: {"model": Problem, "description": "An id (robot_id, selection, calibration) not stored."},
     413: {"model": Problem, "description": "Request body larger than OBSERVA_MAX_BODY_BYTES."},
+    500: {"model": Defect, "description": "A defect of the service, logged with the request id."},
 }

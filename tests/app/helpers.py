@@ -51,3 +51,23 @@ def position_rms(a: RobotModel, b: RobotModel, n: int = 300, seed: int = 11) -> 
     q = np.random.default_rng(seed).uniform(lim[:, 0], lim[:, 1], size=(n, a.n_joints))
     d = tcp_positions(a, q) - tcp_positions(b, q)
     return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+
+class OddError(Exception):
+    """An exception whose constructor signature defeats pickle's default reconstruction."""
+
+    def __init__(self, code: int, where: str) -> None:
+        super().__init__(f"odd {code}")
+        self.where = where
+
+
+def raise_odd(code: int) -> None:
+    """An engine stand-in with a defect (run in a worker process by the runner tests)."""
+    raise OddError(code, "inside")
+
+
+def raise_input(field: str) -> None:
+    """An engine stand-in that rejects its input."""
+    from core.errors import ModelError
+
+    raise ModelError("expected a number", field=field)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
@@ -219,3 +220,66 @@ def test_fuzzed_bodies_never_500(shared_client: TestClient, path: str) -> None:
         assert r.status_code < 500, (body, r.text[:500])
 
     run()
+
+
+# ------------------------------------------------------------------ defects: 500 with a request id
+
+
+def _defect_client(db_url: str) -> TestClient:
+    from app.main import create_app
+    from app.settings import Settings
+
+    settings = Settings(database_url=db_url, engine_processes=False)
+    return TestClient(create_app(settings), raise_server_exceptions=False)
+
+
+@pytest.mark.parametrize(
+    "exc", [RuntimeError("boom at /srv/x.py"), ZeroDivisionError("division by zero"), KeyError("k")]
+)
+def test_a_defect_in_an_engine_call_is_500_with_a_request_id(
+    db_url: str, monkeypatch, caplog, exc: Exception
+) -> None:
+    def broken(model, q):
+        raise exc
+
+    monkeypatch.setattr("app.routers.fk.tcp_frames", broken)
+    with _defect_client(db_url) as client, caplog.at_level("ERROR", logger="observa"):
+        r = client.post("/v1/fk", json={"robot_id": "seed", "q": [Q0]})
+    assert r.status_code == 500
+    body = r.json()
+    assert set(body) == {"detail", "request_id"}
+    assert body["request_id"] == r.headers["x-request-id"] and len(body["request_id"]) >= 16
+    assert "Traceback" not in r.text and ".py" not in r.text and type(exc).__name__ not in r.text
+    logged = "\n".join(rec.getMessage() for rec in caplog.records)
+    assert body["request_id"] in logged and "Traceback" in logged and "broken" in logged
+
+
+def test_a_value_error_from_the_engine_is_a_defect_not_a_422(db_url: str, monkeypatch) -> None:
+    """A plain ValueError (or numpy's LinAlgError) is a bug of ours, never blamed on the client."""
+
+    def broken(*args, **kwargs):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr("app.analysis.assess_poses", broken)
+    body = VALID["/v1/observability"]
+    with _defect_client(db_url) as client:
+        r = client.post("/v1/observability", json=body)
+    assert r.status_code == 500 and "request_id" in r.json()
+
+
+def test_input_errors_stay_422_with_the_field_and_carry_the_request_id(shared_client) -> None:
+    r = shared_client.post(
+        "/v1/candidates",
+        json={"robot_id": "seed", "count": 3, "box": {"min": [0, 0, 0], "max": [1, -1, 1]}},
+    )
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"][0] == "body" and "box" in r.text
+    assert r.headers["x-request-id"]
+
+
+def test_a_well_formed_request_id_is_honoured_and_a_bad_one_replaced(shared_client) -> None:
+    r = shared_client.get("/healthz", headers={"X-Request-ID": "abc-123.run:7"})
+    assert r.headers["x-request-id"] == "abc-123.run:7"
+    for bad in ("", "a b", "x" * 200, "<script>"):
+        r = shared_client.get("/healthz", headers={"X-Request-ID": bad})
+        assert r.headers["x-request-id"] != bad and len(r.headers["x-request-id"]) == 32

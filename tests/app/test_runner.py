@@ -60,3 +60,31 @@ def test_healthz_answers_while_the_engine_is_busy(make_client, monkeypatch) -> N
     assert time.perf_counter() - t0 < 1.0
     worker.join()
     assert result["r"].status_code == 200
+
+
+def test_worker_processes_send_defects_back_as_engine_defects() -> None:
+    """A non-input exception in a worker (even one pickle cannot rebuild) comes back as an
+    EngineDefect with the worker's traceback; an input error comes back as itself."""
+    import asyncio
+
+    import pytest
+
+    from app.errors import EngineDefect
+    from app.metrics import Metrics
+    from app.runner import EngineRunner
+    from core.errors import ModelError
+
+    from .helpers import raise_input, raise_odd
+
+    runner = EngineRunner(1, Metrics(), processes=True)
+    runner.start()
+    try:
+        with pytest.raises(EngineDefect) as info:
+            asyncio.run(runner.run("test", raise_odd, 7))
+        assert info.value.kind == "OddError" and "raise_odd" in info.value.trace
+        with pytest.raises(ModelError) as bad:
+            asyncio.run(runner.run("test", raise_input, "joints[1].d"))
+        assert bad.value.field == "joints[1].d"
+        assert runner._pool is not None  # the pool survived both
+    finally:
+        runner.close()
