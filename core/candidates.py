@@ -14,6 +14,7 @@ or a sequence of kinds that is cycled over the candidates (``["pose", "position"
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ from core.errors import InputError
 from core.kinematics import tcp_positions
 from core.measurements import KINDS, check_kinds
 from core.robot import RobotModel
+from core.vocabulary import Outcome
 
 #: Default cap on joint readings tried per requested candidate when a TCP box is given.
 DRAWS_PER_CANDIDATE = 200
@@ -32,7 +34,7 @@ _BATCH_LOG2 = 12
 
 
 @dataclass(frozen=True)
-class CandidateSet:
+class CandidateSet(Outcome):
     """Generated candidate poses.
 
     Attributes
@@ -43,7 +45,10 @@ class CandidateSet:
     requested : the ``count`` asked for.
     generated : N (less than ``requested`` only when the box rejected too many draws).
     draws : joint readings drawn in all.
-    warnings : human-readable notes (e.g. fewer candidates than requested).
+
+    Outcome fields: ``status`` ``"converged"`` (``count`` generated) or ``"partial"`` (the box
+    rejected too many draws); ``message``; ``iterations`` = ``draws``; ``elapsed_s``;
+    ``warnings`` (e.g. fewer candidates than requested).
     """
 
     q_deg: np.ndarray
@@ -52,7 +57,6 @@ class CandidateSet:
     requested: int
     generated: int
     draws: int
-    warnings: tuple[str, ...]
 
 
 def expand_kinds(kinds: str | Sequence[str], n_poses: int, where: str = "measure") -> np.ndarray:
@@ -152,6 +156,7 @@ def generate_candidates(
     expand_kinds(kinds, 1)  # validate before drawing
     limits = model.joint_limits_deg()
     lo, hi = limits[:, 0], limits[:, 1]
+    start = time.perf_counter()
     rng = np.random.default_rng(seed)
     sampler = qmc.Sobol(d=model.n_joints, scramble=True, seed=rng)
     warnings: list[str] = []
@@ -193,5 +198,9 @@ def generate_candidates(
         requested=count,
         generated=n,
         draws=draws,
+        status="converged" if n == count else "partial",
+        message=f"{n} of {count} candidates generated from {draws} draws",
+        iterations=draws,
+        elapsed_s=time.perf_counter() - start,
         warnings=tuple(warnings),
     )

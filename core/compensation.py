@@ -38,13 +38,14 @@ from core.frames import rotation_error_rad, transform_from_frame
 from core.jacobian import pose_jacobian
 from core.kinematics import forward_kinematics
 from core.robot import ModelError, RobotModel
+from core.vocabulary import Outcome, Status
 
 #: Starting configurations tried per target when no nominal command is given.
 DEFAULT_STARTS = 8
 
 
 @dataclass(frozen=True)
-class CompensationResult:
+class CompensationResult(Outcome):
     """Corrected joint commands.
 
     Attributes
@@ -56,11 +57,11 @@ class CompensationResult:
     reachable : array (T,) bool, the tolerances are met.
     within_limits : array (T,) bool, ``q_deg`` is within the joint limits.
     correction_deg : array (T, n), ``q_deg − q_nominal`` (zeros' worth of NaN without commands).
-    iterations : iterations run (the slowest target).
-    status : ``"converged"`` (every target reachable and within limits), ``"partial"``.
-    message : what happened, in words.
-    elapsed_s : wall time, seconds.
-    warnings : notes (unreachable targets, limits, how the starts were chosen).
+
+    Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations`` run (the slowest target);
+    ``status`` ``"converged"`` (every target reachable and within limits) or ``"partial"``;
+    ``message``; ``elapsed_s``; ``warnings`` (unreachable targets, limits, how the starts were
+    chosen).
     """
 
     q_deg: np.ndarray
@@ -69,11 +70,6 @@ class CompensationResult:
     reachable: np.ndarray
     within_limits: np.ndarray
     correction_deg: np.ndarray
-    iterations: int
-    status: str
-    message: str
-    elapsed_s: float
-    warnings: tuple[str, ...]
 
 
 def _reach_mm(model: RobotModel) -> float:
@@ -429,7 +425,7 @@ def _compensate(
         warnings.append(
             f"{n_out} solution(s) outside the joint limits: {np.flatnonzero(~within)[:20].tolist()}"
         )
-    status = "converged" if n_unreach == 0 and n_out == 0 else "partial"
+    status: Status = "converged" if n_unreach == 0 and n_out == 0 else "partial"
     correction = q - q_cmd if q_cmd is not None else np.full_like(q, np.nan)
     return CompensationResult(
         q_deg=q,

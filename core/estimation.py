@@ -52,6 +52,7 @@ from core.measurement_set import MeasurementError, MeasurementSet
 from core.measurements import Noise, row_layout
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
+from core.vocabulary import ROBUST_LOSSES, Outcome, Status
 
 __all__ = [
     "ROBUST_LOSSES",
@@ -65,7 +66,6 @@ __all__ = [
     "predicted_tcp_rms_mm",
 ]
 
-ROBUST_LOSSES = ("none", "huber", "cauchy")
 #: f_scale in units of the noise σ: 95 % asymptotic efficiency under Gaussian noise.
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
@@ -88,7 +88,7 @@ class ParameterEstimate:
 
 
 @dataclass(frozen=True)
-class CalibrationResult:
+class CalibrationResult(Outcome):
     """The calibrated model and how it was reached.
 
     Attributes
@@ -114,12 +114,12 @@ class CalibrationResult:
     outliers : indices of the measurements flagged under a robust loss (module docstring).
     sigma_scale : s, the noise scale used for the statistics (1 when the noise σ was given).
     reduced_chi2 : ``Σ r_w² / (m − L)`` over the inliers (≈ 1 when the model and σ are right).
-    iterations : Jacobian evaluations summed over all fits.
-    converged : every fit met a tolerance of ``least_squares``.
-    status : ``"converged"`` or ``"max_iterations"``.
-    message : what happened, in words.
-    elapsed_s : wall time, seconds.
-    warnings : anything a user should know (e.g. the identified set grew at the estimate).
+
+    Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations``, Jacobian evaluations
+    summed over all fits; ``status`` ``"converged"`` (every fit met a tolerance of
+    ``least_squares``; also the property ``converged``) or ``"iteration_limit"`` (a fit used up
+    ``max_iterations``); ``message``; ``elapsed_s``; ``warnings`` (e.g. the identified set grew
+    at the estimate).
     """
 
     model: RobotModel
@@ -143,12 +143,11 @@ class CalibrationResult:
     outliers: tuple[int, ...]
     sigma_scale: float
     reduced_chi2: float
-    iterations: int
-    converged: bool
-    status: str
-    message: str
-    elapsed_s: float
-    warnings: tuple[str, ...]
+
+    @property
+    def converged(self) -> bool:
+        """Every fit met a tolerance of ``least_squares`` (``status == "converged"``)."""
+        return self.status == "converged"
 
 
 class _Problem:
@@ -640,7 +639,7 @@ def _calibrate(
             warnings.append(
                 f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
             )
-    status = "converged" if converged else "max_iterations"
+    status: Status = "converged" if converged else "iteration_limit"
     message = (
         f"estimated {len(names)} parameters from {len(prob.kinds)} measurements ({n_rows} rows)"
         f" in {len(messages)} fit(s): {messages[-1]}"
@@ -668,7 +667,6 @@ def _calibrate(
         sigma_scale=float(math.sqrt(s2)) if math.isfinite(s2) else math.nan,
         reduced_chi2=reduced_chi2,
         iterations=iterations,
-        converged=converged,
         status=status,
         message=message,
         elapsed_s=time.perf_counter() - start,

@@ -10,6 +10,7 @@ depend on the units and on the scaling.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from core.identifiability import Identifiability, IdentifiabilityError, identify
 from core.jacobian import error_propagation, pose_jacobian
 from core.measurements import Noise
 from core.robot import RobotModel
+from core.vocabulary import Outcome
 
 #: Singular values below this fraction of σ_1 count as zero (rank deficiency, not noise).
 RANK_RTOL = 1e-12
@@ -136,7 +138,7 @@ def predicted_rms_mm(E_w: np.ndarray, J_eval_position: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
-class PoseAssessment:
+class PoseAssessment(Outcome):
     """How well a pose set observes the parameters (``assess_poses``).
 
     Attributes
@@ -147,6 +149,9 @@ class PoseAssessment:
     predicted_rms_mm : Cramér–Rao RMS TCP position error over the evaluation poses (the
         measured poses unless others were given), mm; None without noise.
     n_poses, n_rows : M and the number of stacked rows.
+
+    Outcome fields: ``status`` is ``"converged"`` (a direct computation); ``message`` says how
+    many parameters the poses identify; ``elapsed_s``.
     """
 
     indices: Indices
@@ -182,6 +187,7 @@ def assess_poses(
     noise : row noise; whitens E and enables the Cramér–Rao prediction.
     eval_q_deg : poses (P, n) over which to predict the RMS error; default the measured poses.
     """
+    start = time.perf_counter()
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
@@ -206,4 +212,10 @@ def assess_poses(
         predicted_rms_mm=predicted,
         n_poses=ep.n_poses,
         n_rows=int(E.shape[0]),
+        status="converged",
+        message=(
+            f"{len(ident.identifiable)} of {len(names)} parameters identified by {ep.n_poses}"
+            f" poses ({E.shape[0]} rows)"
+        ),
+        elapsed_s=time.perf_counter() - start,
     )

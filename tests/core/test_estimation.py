@@ -274,7 +274,7 @@ def test_caller_mistakes_raise_estimation_error():
 def test_iteration_limit_is_a_result_not_an_error(jig):
     ms, _ = jig
     res = calibrate(NOMINAL, ms, noise=NOISE, max_iterations=1)
-    assert not res.converged and res.status == "max_iterations"
+    assert not res.converged and res.status == "iteration_limit"
     assert res.iterations >= 1 and res.elapsed_s > 0
 
 
