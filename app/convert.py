@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from app.errors import InputError, at
+from app.responses import finite_or_none, floats  # noqa: F401 - the one NaN policy
+from app.schemas.common import Indices as IndicesOut
 from app.schemas.common import Noise, Pose, Robot
+from app.schemas.observability import Dependency as DependencyOut
 from core.identifiability import Dependency
 from core.measurements import Noise as CoreNoise
 from core.observability import Indices
@@ -88,39 +90,11 @@ def parameter_names(model: RobotModel, names: Sequence[str] | None) -> list[str]
         return model.check_parameter_names(names)
 
 
-def finite_or_none(value: float) -> float | None:
-    """``value`` as a float, or None when it is NaN or infinite (JSON has no such numbers)."""
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
 def indices_out(indices: Indices) -> dict[str, float | None]:
-    """The API's Indices: O1..O5 and logdet (null when −∞)."""
-    out: dict[str, float | None] = {k: float(v) for k, v in indices.as_dict().items()}
-    out["logdet"] = finite_or_none(indices.logdet)
-    return out
-
-
-def floats(values: Any) -> list[Any]:
-    """A nested list of JSON-safe floats (NaN/∞ → null) from an array."""
-    arr = np.asarray(values, dtype=float)
-    out = np.where(np.isfinite(arr), arr, np.nan).tolist()
-
-    def fix(v: Any) -> Any:
-        if isinstance(v, list):
-            return [fix(x) for x in v]
-        return None if v != v else v
-
-    return fix(out)
+    """The API's Indices: O1..O5 and logdet (null when −∞); :meth:`IndicesOut.from_core`."""
+    return IndicesOut.from_core(indices).model_dump()
 
 
 def dependencies_out(dependencies: Sequence[Dependency]) -> list[dict[str, Any]]:
     """``[{"name", "combination", "coefficients"}]`` of dependent parameters."""
-    return [
-        {
-            "name": d.name,
-            "combination": list(d.combination),
-            "coefficients": [float(c) for c in d.coefficients],
-        }
-        for d in dependencies
-    ]
+    return [DependencyOut.from_core(d).model_dump() for d in dependencies]

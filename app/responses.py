@@ -1,5 +1,11 @@
-"""The default response class: JSON in which a non-finite float (which JSON cannot carry) is
-written as null instead of failing the response; the schemas mark such fields nullable."""
+"""The service's one NaN/∞ policy: JSON has no NaN or ±∞, so **a non-finite float in a response
+is written as null** (the schemas mark such fields nullable and say when they are null).
+
+The typed response constructors (``from_result`` classmethods in :mod:`app.schemas`) apply it
+with :func:`finite_or_none` and :func:`floats`; :class:`FiniteJSONResponse`, the default
+response class, applies the same rule (:func:`finite_json`) to anything else, so no response can
+fail on a non-finite number.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,29 @@ import json
 import math
 from typing import Any
 
+import numpy as np
 from fastapi.responses import JSONResponse
+
+
+def finite_or_none(value: float | None) -> float | None:
+    """``value`` as a float, or None when it is None, NaN or ±∞."""
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def floats(values: Any) -> list[Any]:
+    """A nested list of floats from an array, NaN/±∞ as None."""
+    arr = np.asarray(values, dtype=float)
+    out = np.where(np.isfinite(arr), arr, np.nan).tolist()
+
+    def fix(v: Any) -> Any:
+        if isinstance(v, list):
+            return [fix(x) for x in v]
+        return None if v != v else v
+
+    return fix(out)
 
 
 def finite_json(value: Any) -> Any:

@@ -187,7 +187,7 @@ def error_propagation(
     jt, tcp = _pose_jacobian_t(model, q, parameters, orientation)
     row_pose, row_comp = row_layout(kinds_arr)
     n_rows = jt.shape[2]
-    flat = jt.reshape(jt.shape[0], -1)  # Eᵀ when every pose measures every row
+    flat = jt.reshape(jt.shape[0], jt.shape[1] * n_rows)  # Eᵀ when every pose measures every row
     if row_pose.size != flat.shape[1]:
         flat = flat[:, row_pose * n_rows + row_comp]
     if noise is not None:

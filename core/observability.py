@@ -191,6 +191,8 @@ def assess_poses(
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
+    if not names:
+        raise InputError("expected at least one parameter name", field="parameters")
     ep = error_propagation(model, q_deg, kinds, names, noise)
     ident = identify(ep.E, names)
     if parameters is not None and ident.unidentifiable:

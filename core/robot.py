@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from core.errors import ModelError
+from core.vocabulary import CONVENTION_NAMES
 
-CONVENTIONS = ("dh_hayati", "mdh")
+CONVENTIONS = CONVENTION_NAMES
 FRAME_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
 JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
 #: Fields that are angles (stored in degrees, radians inside the engine).

@@ -16,9 +16,6 @@ from app.convert import (
     check_count,
     check_joint_counts,
     core_noise,
-    dependencies_out,
-    finite_or_none,
-    floats,
     parameter_names,
     unique_ids,
 )
@@ -28,8 +25,10 @@ from app.errors import InputError, NotFoundError, at
 from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
-from app.schemas.common import Noise, RobotRef, StoredList
-from core.estimation import calibrate
+from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
+from app.schemas.observability import ObservabilityResponse
+from core.errors import InputError as CoreInputError
+from core.estimation import CalibrationResult, calibrate
 from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
@@ -69,7 +68,7 @@ def measurement_set(
     return ms, ids
 
 
-def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
+def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
     """Calibrate, then the observability of the measured set for the estimated parameters."""
     result = calibrate(
         job.nominal,
@@ -89,104 +88,47 @@ def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
             list(result.parameters),
             job.noise,
         )
-    except InputError as exc:  # stated in the result, never hidden
+    except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
     return result, analysis, note
 
 
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
-def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> dict[str, Any]:
-    """The response body (without id, created_at, robot_id) of a core ``CalibrationResult``."""
+async def run_job(
+    job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
+) -> CalibrationResponse:
+    """Calibrate, store the calibrated robot and the result (committed), return the response."""
+    with at():
+        result, analysis, note = await runner.run("calibration", _compute, job)
     robot = result.model.to_dict()
     if job.name is not None:
         robot["name"] = job.name
-    kinds = [str(k) for k in job.measurements.kinds]
-    outliers = {int(i) for i in result.outliers}
-    before, after = floats(result.residuals_before), floats(result.residuals_after)
-    o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
-    return {
-        "robot": robot,
-        "nominal": job.nominal.to_dict(),
-        "nominal_robot_id": job.nominal_robot_id,
-        "estimates": [
-            {
-                "name": e.name,
-                "nominal": float(e.nominal),
-                "estimate": float(e.estimate),
-                "std": finite_or_none(e.std),
-            }
-            for e in result.estimates
-        ],
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "dependencies": dependencies_out(result.dependencies),
-        "correlation": floats(result.correlation),
-        "indices": None if analysis is None else analysis["indices"],
-        "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
-        "residuals": [
-            {
-                "id": job.ids[i],
-                "measure": kinds[i],
-                "before_mm": before[i],
-                "after_mm": after[i],
-                "orientation_before_deg": o_before[i],
-                "orientation_after_deg": o_after[i],
-                "outlier": i in outliers,
-            }
-            for i in range(len(job.ids))
-        ],
-        "rms_before_mm": float(result.rms_before_mm),
-        "rms_after_mm": float(result.rms_after_mm),
-        "max_before_mm": float(result.max_before_mm),
-        "max_after_mm": float(result.max_after_mm),
-        "rms_after_inliers_mm": _opt(result.rms_after_inliers_mm),
-        "validation_rms_mm": _opt(result.validation_rms_mm),
-        "validation_rms_before_mm": _opt(result.validation_rms_before_mm),
-        "outliers": [job.ids[i] for i in sorted(outliers)],
-        "n_measurements": len(job.ids),
-        "robust": job.robust,
-        "sigma_scale": _opt(result.sigma_scale),
-        "reduced_chi2": _opt(result.reduced_chi2),
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "status": str(result.status),
-        "message": str(result.message),
-        "elapsed_s": float(result.elapsed_s),
-        "warnings": [str(w) for w in result.warnings],
-    }
-
-
-async def run_job(
-    job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
-) -> dict[str, Any]:
-    """Calibrate, store the calibrated robot and the result (committed), return the body."""
-    with at():
-        result, analysis, note = await runner.run("calibration", _compute, job)
-    body = calibration_body(job, result, analysis)
-    if note is not None:
-        body["warnings"].append(note)
     calibration_id = new_id()
     robot_id = f"cal-{calibration_id}"
-    await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
-    out = {
-        "id": calibration_id,
-        "created_at": datetime.now(UTC).isoformat(),
-        "robot_id": robot_id,
-        **body,
-    }
-    out = finite_json(out)
-    await in_thread(store.put_result, "calibration", calibration_id, request, out)
-    return out
+    await in_thread(store.put_robot, robot, robot_id, "calibration")
+    response = CalibrationResponse.from_result(
+        result,
+        id=calibration_id,
+        created_at=datetime.now(UTC).isoformat(),
+        robot=robot,
+        robot_id=robot_id,
+        nominal=job.nominal,
+        nominal_robot_id=job.nominal_robot_id,
+        ids=job.ids,
+        kinds=[str(k) for k in job.measurements.kinds],
+        robust=job.robust,
+        analysis=analysis,
+        notes=() if note is None else (note,),
+    )
+    stored = finite_json(response.model_dump(mode="json"))
+    await in_thread(store.put_result, "calibration", calibration_id, request, stored)
+    return response
 
 
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
 @offloaded_body
 async def create_calibration(
     body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """Estimate the parameters from measurements; the result and the calibrated robot are
     stored (committed) before the response returns."""
     check_count(
@@ -236,7 +178,15 @@ async def create_calibration_csv(
             " Measurement ids are the row indices '0', '1', ..."
         ),
     ],
-    robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
+    robot_id: Annotated[
+        str,
+        Form(
+            min_length=1,
+            max_length=64,
+            pattern=IDENTIFIER_PATTERN,
+            description="Id of the stored nominal robot.",
+        ),
+    ],
     parameters: Annotated[
         str | None,
         Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
@@ -249,7 +199,7 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()

@@ -16,7 +16,7 @@ router = APIRouter(prefix="/v1/candidates", tags=["candidates"])
 @router.post("", response_model=CandidatesResponse, summary="Generate candidate poses")
 async def generate(
     body: CandidatesRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict:
+) -> CandidatesResponse:
     """Joint readings uniform within the joint limits; with ``box``, only poses whose TCP is
     inside it (fewer than ``count`` when the box rejects too many: see ``warnings``)."""
     check_count(body.count, settings.max_candidates, ("body", "count"), "candidates")
@@ -34,13 +34,4 @@ async def generate(
             box_min_mm=box_min,
             box_max_mm=box_max,
         )
-    kinds = [str(k) for k in result.kinds]
-    return {
-        "candidates": [
-            {"id": f"c{i}", "q": q, "measure": k}
-            for i, (q, k) in enumerate(zip(result.q_deg.tolist(), kinds, strict=True))
-        ],
-        "requested": int(result.requested),
-        "generated": int(result.generated),
-        "warnings": list(result.warnings),
-    }
+    return CandidatesResponse.from_result(result)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from fastapi import APIRouter
 
 from app.body import offloaded_body
-from app.convert import check_count, check_joint_counts, floats
+from app.convert import check_count, check_joint_counts
 from app.db import Store
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, at
@@ -39,7 +37,7 @@ async def _nominal_of_calibrated(robot_id: str, store: Store) -> str | None:
 @offloaded_body
 async def compensate_targets(
     body: CompensationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict[str, Any]:
+) -> CompensationResponse:
     """Commands that bring the calibrated robot's TCP to the targets (or to where the nominal
     model would put it for the nominal commands ``q``)."""
     n_targets = len(body.targets) if body.targets is not None else len(body.q or [])
@@ -77,16 +75,4 @@ async def compensate_targets(
             tolerance_mm=body.tolerance_mm,
             max_iterations=body.max_iterations,
         )
-    return {
-        "q": floats(result.q_deg),
-        "residual_mm": floats(result.residual_mm),
-        "orientation_residual_deg": floats(result.orientation_residual_deg),
-        "correction_deg": floats(result.correction_deg),
-        "reachable": [bool(v) for v in np.asarray(result.reachable)],
-        "within_limits": [bool(v) for v in np.asarray(result.within_limits)],
-        "iterations": int(result.iterations),
-        "status": str(result.status),
-        "message": str(result.message),
-        "elapsed_s": float(result.elapsed_s),
-        "warnings": [str(w) for w in result.warnings],
-    }
+    return CompensationResponse.from_result(result)

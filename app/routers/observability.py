@@ -18,7 +18,7 @@ router = APIRouter(prefix="/v1/observability", tags=["observability"])
 @offloaded_body
 async def evaluate(
     body: ObservabilityRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict:
+) -> ObservabilityResponse:
     """O1–O5, logdet, the identifiable parameters, and (with noise) the predicted RMS."""
     check_count(len(body.poses), settings.max_candidates, ("body", "poses"), "poses")
     model = await resolve_robot(body, store)

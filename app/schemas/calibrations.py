@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, Field
 
+from app.responses import finite_or_none, floats
 from app.schemas.common import (
     Indices,
     Measure,
@@ -16,12 +18,15 @@ from app.schemas.common import (
     PoseId,
     Robot,
     RobotRef,
+    RobustLoss,
     Strict,
     with_example,
 )
-from app.schemas.observability import Dependency
+from app.schemas.observability import Dependency, ObservabilityResponse
+from core.estimation import CalibrationResult
+from core.robot import RobotModel
 
-Robust = Literal["none", "huber", "cauchy"]
+Robust = RobustLoss
 
 
 @lru_cache(maxsize=1)
@@ -151,8 +156,90 @@ class CalibrationResponse(BaseModel):
     sigma_scale: float | None = Field(description="Noise scale s of the statistics.")
     reduced_chi2: float | None = Field(description="Σ r_w²/(m − L) (≈ 1 when σ and model fit).")
     iterations: int = Field(description="Jacobian evaluations over all fits.")
-    converged: bool = Field(description="Every fit met its tolerance.")
-    status: str = Field(description="'converged' or 'max_iterations'.")
+    converged: bool = Field(description="Every fit met its tolerance (status 'converged').")
+    status: str = Field(
+        description="'converged', or 'iteration_limit' when a fit used up 'max_iterations'"
+        " (calibrations stored before 0.2 may say 'max_iterations')."
+    )
     message: str = Field(description="What happened, in words.")
     elapsed_s: float = Field(description="Engine time, seconds.")
     warnings: list[str] = Field(description="Anything the client should know.")
+
+    @classmethod
+    def from_result(
+        cls,
+        result: CalibrationResult,
+        *,
+        id: str,
+        created_at: str,
+        robot: dict[str, Any],
+        robot_id: str,
+        nominal: RobotModel,
+        nominal_robot_id: str | None,
+        ids: Sequence[str],
+        kinds: Sequence[str],
+        robust: str,
+        analysis: ObservabilityResponse | None,
+        notes: Sequence[str] = (),
+    ) -> CalibrationResponse:
+        """The response of a core :class:`core.estimation.CalibrationResult`: ``robot`` the
+        calibrated model as stored under ``robot_id``, ``ids``/``kinds`` of the measurements in
+        request order, ``analysis`` the observability of the measured set (or None), ``notes``
+        extra warnings. Non-finite numbers become null (app.responses)."""
+        outliers = {int(i) for i in result.outliers}
+        before, after = floats(result.residuals_before), floats(result.residuals_after)
+        o_before = floats(result.orientation_before_deg)
+        o_after = floats(result.orientation_after_deg)
+        return cls(
+            id=id,
+            created_at=created_at,
+            robot=Robot.model_validate(robot),
+            robot_id=robot_id,
+            nominal=Robot.model_validate(nominal.to_dict()),
+            nominal_robot_id=nominal_robot_id,
+            estimates=[
+                Estimate(
+                    name=e.name,
+                    nominal=float(e.nominal),
+                    estimate=float(e.estimate),
+                    std=finite_or_none(e.std),
+                )
+                for e in result.estimates
+            ],
+            parameters=list(result.parameters),
+            unidentifiable=list(result.unidentifiable),
+            dependencies=[Dependency.from_core(d) for d in result.dependencies],
+            correlation=floats(result.correlation),
+            indices=None if analysis is None else analysis.indices,
+            predicted_rms_mm=None if analysis is None else analysis.predicted_rms_mm,
+            residuals=[
+                Residual(
+                    id=ids[i],
+                    measure=str(kinds[i]),
+                    before_mm=before[i],
+                    after_mm=after[i],
+                    orientation_before_deg=o_before[i],
+                    orientation_after_deg=o_after[i],
+                    outlier=i in outliers,
+                )
+                for i in range(len(ids))
+            ],
+            rms_before_mm=float(result.rms_before_mm),
+            rms_after_mm=float(result.rms_after_mm),
+            max_before_mm=float(result.max_before_mm),
+            max_after_mm=float(result.max_after_mm),
+            rms_after_inliers_mm=finite_or_none(result.rms_after_inliers_mm),
+            validation_rms_mm=finite_or_none(result.validation_rms_mm),
+            validation_rms_before_mm=finite_or_none(result.validation_rms_before_mm),
+            outliers=[ids[i] for i in sorted(outliers)],
+            n_measurements=len(ids),
+            robust=robust,
+            sigma_scale=finite_or_none(result.sigma_scale),
+            reduced_chi2=finite_or_none(result.reduced_chi2),
+            iterations=int(result.iterations),
+            converged=result.converged,
+            status=result.status,
+            message=result.message,
+            elapsed_s=float(result.elapsed_s),
+            warnings=[*result.warnings, *notes],
+        )

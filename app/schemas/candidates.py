@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field, model_validator
 
 from app.schemas.common import Number, Pose, RobotRef, Strict, with_example
+from core.candidates import CandidateSet
 
 
 def _example() -> dict[str, Any]:
@@ -58,3 +59,17 @@ class CandidatesResponse(BaseModel):
     requested: int = Field(description="Poses asked for.")
     generated: int = Field(description="Poses returned (fewer when the box rejects too many).")
     warnings: list[str] = Field(description="Anything the client should know.")
+
+    @classmethod
+    def from_result(cls, result: CandidateSet) -> CandidatesResponse:
+        """The response of a core :class:`core.candidates.CandidateSet` (ids 'c0', 'c1', ...)."""
+        kinds = [str(k) for k in result.kinds]
+        return cls(
+            candidates=[
+                Pose(id=f"c{i}", q=q, measure=k)  # type: ignore[arg-type]
+                for i, (q, k) in enumerate(zip(result.q_deg.tolist(), kinds, strict=True))
+            ],
+            requested=int(result.requested),
+            generated=int(result.generated),
+            warnings=list(result.warnings),
+        )

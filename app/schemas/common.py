@@ -4,19 +4,24 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import lru_cache
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Measure = Literal["pose", "position", "x", "y", "z"]
-Criterion = Literal["D", "E", "A"]
+from app.responses import finite_or_none
+from core.observability import Indices as CoreIndices
+
+# The closed word sets are core's (core.vocabulary), re-exported for the schemas; never copied.
+from core.vocabulary import Convention, Criterion, Measure, Method, RobustLoss  # noqa: F401
 
 #: A finite JSON number (NaN, ±∞, strings and booleans are refused with a 422 naming the field).
 #: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
+#: What an id of a stored item may be (also the pattern of form fields holding one).
+IDENTIFIER_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 Identifier = Annotated[
     str,
-    Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$"),
+    Field(min_length=1, max_length=64, pattern=IDENTIFIER_PATTERN),
 ]
 #: A pose or measurement id: any text (it never appears in a URL).
 PoseId = Annotated[str, Field(min_length=1, max_length=128)]
@@ -88,7 +93,7 @@ class Robot(Strict):
     model_config = with_example(seed_robot)
 
     name: str = Field("robot", max_length=200, description="A label for people.")
-    convention: Literal["dh_hayati", "mdh"] = Field(
+    convention: Convention = Field(
         description="Link convention: 'dh_hayati' (DH with Hayati's β) or 'mdh' (Craig's"
         " modified DH)."
     )
@@ -161,6 +166,12 @@ class Indices(BaseModel):
     logdet: float | None = Field(
         description="ln det(EᵀE) (D-optimality); null when EᵀE is singular (−∞)."
     )
+
+    @classmethod
+    def from_core(cls, indices: CoreIndices) -> Indices:
+        """The API shape of core's :class:`core.observability.Indices` (logdet −∞ → null)."""
+        values = {k: float(v) for k, v in indices.as_dict().items() if k != "logdet"}
+        return cls(**values, logdet=finite_or_none(indices.logdet))
 
 
 class StoredList(BaseModel):

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
+from app.responses import floats
 from app.schemas.common import EXAMPLE_Q, Frame, Identifier, Number, Robot, RobotRef, with_example
+from core.compensation import CompensationResult
 
 
 def _example() -> dict[str, Any]:
@@ -92,3 +95,20 @@ class CompensationResponse(BaseModel):
     message: str = Field(description="What happened, in words.")
     elapsed_s: float = Field(description="Engine time, seconds.")
     warnings: list[str] = Field(description="Anything the client should know.")
+
+    @classmethod
+    def from_result(cls, result: CompensationResult) -> CompensationResponse:
+        """The response of a core :class:`core.compensation.CompensationResult`."""
+        return cls(
+            q=floats(result.q_deg),
+            residual_mm=floats(result.residual_mm),
+            orientation_residual_deg=floats(result.orientation_residual_deg),
+            correction_deg=floats(result.correction_deg),
+            reachable=[bool(v) for v in np.asarray(result.reachable)],
+            within_limits=[bool(v) for v in np.asarray(result.within_limits)],
+            iterations=int(result.iterations),
+            status=result.status,
+            message=result.message,
+            elapsed_s=float(result.elapsed_s),
+            warnings=list(result.warnings),
+        )

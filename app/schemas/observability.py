@@ -6,7 +6,10 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from app.responses import finite_or_none
 from app.schemas.common import EXAMPLE_Q, Indices, Noise, Parameters, Pose, RobotRef, with_example
+from core.identifiability import Dependency as CoreDependency
+from core.observability import PoseAssessment
 
 
 def _example() -> dict[str, Any]:
@@ -41,6 +44,15 @@ class Dependency(BaseModel):
         " mm ones)."
     )
 
+    @classmethod
+    def from_core(cls, dep: CoreDependency) -> Dependency:
+        """The API shape of core's :class:`core.identifiability.Dependency`."""
+        return cls(
+            name=dep.name,
+            combination=list(dep.combination),
+            coefficients=[float(c) for c in dep.coefficients],
+        )
+
 
 class ObservabilityResponse(BaseModel):
     """Indices, identifiable set and (with noise) predicted accuracy of the pose set."""
@@ -58,3 +70,19 @@ class ObservabilityResponse(BaseModel):
         description="Cramér–Rao RMS TCP position error after calibrating from these poses, over"
         " the same poses, mm (only when 'noise' is given).",
     )
+
+    @classmethod
+    def from_result(cls, result: PoseAssessment) -> ObservabilityResponse:
+        """The response of a core :class:`core.observability.PoseAssessment`."""
+        ident = result.identifiability
+        return cls(
+            indices=Indices.from_core(result.indices),
+            parameters=list(result.parameters),
+            unidentifiable=list(result.unidentifiable),
+            dependencies=[Dependency.from_core(d) for d in ident.dependent],
+            rank=int(ident.rank),
+            n_poses=int(result.n_poses),
+            n_rows=int(result.n_rows),
+            singular_values=[float(s) for s in result.indices.singular_values],
+            predicted_rms_mm=finite_or_none(result.predicted_rms_mm),
+        )

@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -109,3 +110,17 @@ def test_assess_poses_composes_identify_indices_and_prediction():
     assert {"tool.rx", "j6.d"} <= set(result.unidentifiable)
     with pytest.raises(IdentifiabilityError, match="tool.rx"):
         assess_poses(SEED, q, "position", parameters=["j1.theta", "tool.rx"])
+
+
+def test_an_empty_parameter_list_is_an_input_error_not_a_crash() -> None:
+    """Found by the fuzz tests once ValueError stopped meaning 422: [] reached a reshape."""
+    from core.errors import InputError
+    from core.jacobian import error_propagation
+    from core.observability import assess_poses
+    from core.robot import load_example
+
+    model = load_example("seed")
+    with pytest.raises(InputError) as info:
+        assess_poses(model, np.zeros((2, 6)), ["pose", "pose"], [])
+    assert info.value.field == "parameters"
+    assert error_propagation(model, np.zeros((2, 6)), "pose", []).E.shape == (12, 0)
