@@ -42,14 +42,18 @@ import scipy.optimize
 import scipy.stats
 
 from core.blas import single_threaded_blas
-from core.chain import compile_chain
+from core.calibration_problem import (
+    CalibrationProblem,
+    least_squares_fit,
+    mad_scale,
+    measurement_residuals,
+    rms,
+)
 from core.errors import EstimationError
-from core.frames import matrix_from_rpy_rad, rotation_error_rad
 from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import error_propagation
-from core.kinematics import walk_chain
 from core.measurement_set import MeasurementError, MeasurementSet
-from core.measurements import Noise, row_layout
+from core.measurements import Noise
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
 from core.vocabulary import ROBUST_LOSSES, Outcome, Status
@@ -74,7 +78,6 @@ OUTLIER_PROBABILITY = 0.9973
 MAX_REFITS = 4
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
-_MAD_TO_SIGMA = 1.4826
 
 
 @dataclass(frozen=True)
@@ -150,137 +153,6 @@ class CalibrationResult(Outcome):
         return self.status == "converged"
 
 
-class _Problem:
-    """Residuals and Jacobian of one measurement set against one model family."""
-
-    def __init__(self, nominal: RobotModel, meas: MeasurementSet, noise: Noise) -> None:
-        self.nominal = nominal
-        self.noise = noise
-        self.q_deg = meas.q_deg
-        self.q_rad = np.radians(meas.q_deg)
-        self.kinds = meas.kinds
-        self.chain = compile_chain(nominal)
-        self.index = self.chain.index_of()
-        self.values0 = nominal.parameter_vector(self.chain.names)
-        row_pose, row_comp = row_layout(meas.kinds)
-        self.row_pose, self.row_comp = row_pose, row_comp
-        self.sigma = noise.row_sigma(row_comp)
-        self.pos_rows = np.flatnonzero(row_comp < 3)
-        one_row = ~np.isin(meas.kinds, ("pose", "position"))
-        col = np.where(one_row[row_pose], 0, row_comp)
-        self.pos_pose = row_pose[self.pos_rows]
-        self.pos_comp = row_comp[self.pos_rows]
-        self.pos_value = meas.values[self.pos_pose, col[self.pos_rows]]
-        self.ori_rows = np.flatnonzero(row_comp >= 3)
-        self.pose_idx = np.flatnonzero(meas.kinds == "pose")
-        self.r_meas = matrix_from_rpy_rad(np.radians(meas.values[self.pose_idx, 3:6]))
-        # orientation row → position of its pose within pose_idx
-        where = np.full(len(meas.kinds), -1)
-        where[self.pose_idx] = np.arange(self.pose_idx.size)
-        self.ori_slot = where[row_pose[self.ori_rows]]
-        self.ori_comp = row_comp[self.ori_rows] - 3
-        self.n_rows = row_pose.size
-
-    def raw_residuals(self, model: RobotModel) -> np.ndarray:
-        """Unwhitened residual rows (mm, rad) of ``model``, shape (m,)."""
-        values = model.parameter_vector(self.chain.names)
-        return self._raw(values)
-
-    def _raw(self, values: np.ndarray) -> np.ndarray:
-        walk = walk_chain(self.chain, values, self.q_rad)
-        out = np.empty(self.n_rows)
-        out[self.pos_rows] = walk.origin[self.pos_comp, self.pos_pose] - self.pos_value
-        if self.ori_rows.size:
-            r_model = walk.axes[:, :, self.pose_idx].transpose(2, 1, 0)
-            dphi = rotation_error_rad(r_model, self.r_meas)
-            out[self.ori_rows] = dphi[self.ori_slot, self.ori_comp]
-        return out
-
-    def values_for(self, names: Sequence[str], theta: np.ndarray, base: np.ndarray) -> np.ndarray:
-        values = base.copy()
-        values[[self.index[n] for n in names]] = theta
-        return values
-
-    def model_for(self, values: np.ndarray) -> RobotModel:
-        return self.nominal.with_parameters(self.chain.names, values)
-
-    def whitened_jacobian(self, model: RobotModel, names: Sequence[str]) -> np.ndarray:
-        """``E_w`` (m, L) at ``model``."""
-        return error_propagation(model, self.q_deg, self.kinds, list(names), self.noise).E
-
-    def per_measurement(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Position residual norm (mm) and orientation angle (deg, NaN if none), each (N,)."""
-        n = len(self.kinds)
-        pos = np.sqrt(np.bincount(self.pos_pose, weights=raw[self.pos_rows] ** 2, minlength=n))
-        ori = np.full(n, np.nan)
-        if self.ori_rows.size:
-            ang = np.sqrt(
-                np.bincount(
-                    self.ori_slot, weights=raw[self.ori_rows] ** 2, minlength=len(self.pose_idx)
-                )
-            )
-            ori[self.pose_idx] = np.degrees(ang)
-        return pos, ori
-
-    def chi2_per_measurement(self, raw: np.ndarray) -> np.ndarray:
-        """Squared whitened residual summed over each measurement's rows, (N,)."""
-        return np.bincount(
-            self.row_pose, weights=(raw / self.sigma) ** 2, minlength=len(self.kinds)
-        )
-
-
-@dataclass
-class _Fit:
-    theta: np.ndarray
-    iterations: int
-    converged: bool
-    message: str
-
-
-def _least_squares(
-    prob: _Problem,
-    names: list[str],
-    theta0: np.ndarray,
-    base: np.ndarray,
-    loss: str,
-    f_scale: float,
-    max_iterations: int,
-    rows: np.ndarray | None = None,
-) -> _Fit:
-    """One nonlinear least-squares fit over ``names`` (internal units), other values ``base``."""
-
-    def fun(theta: np.ndarray) -> np.ndarray:
-        r = prob._raw(prob.values_for(names, theta, base)) / prob.sigma
-        return r if rows is None else r[rows]
-
-    def jac(theta: np.ndarray) -> np.ndarray:
-        model = prob.model_for(prob.values_for(names, theta, base))
-        e = prob.whitened_jacobian(model, names)
-        return e if rows is None else e[rows]
-
-    m = prob.n_rows if rows is None else rows.size
-    method = "lm" if loss == "linear" and m >= len(names) else "trf"
-    res = scipy.optimize.least_squares(
-        fun,
-        theta0,
-        jac=jac,
-        method=method,
-        loss=loss,
-        f_scale=f_scale,
-        x_scale="jac",
-        max_nfev=max_iterations,
-    )
-    if res.status < 0:  # improper input: a bug of ours, not the caller's
-        raise RuntimeError(f"least_squares failed: {res.message}")
-    njev = int(res.njev) if res.njev is not None else int(res.nfev)
-    return _Fit(res.x, njev, bool(res.status > 0), str(res.message))
-
-
-def _mad_scale(r_w: np.ndarray, dof_factor: float) -> float:
-    mad = float(np.median(np.abs(r_w - np.median(r_w))))
-    return max(_MAD_TO_SIGMA * mad * dof_factor, 1e-12)
-
-
 def _check_inputs(
     nominal: RobotModel,
     measurements: MeasurementSet,
@@ -318,7 +190,7 @@ def _format_dependency(dep: Dependency) -> str:
 
 
 def _choose_parameters(
-    prob: _Problem, model: RobotModel, parameters: Sequence[str] | None
+    prob: CalibrationProblem, model: RobotModel, parameters: Sequence[str] | None
 ) -> tuple[list[str], bool]:
     """The parameter set at ``model`` and whether the caller fixed it."""
     if parameters is None:
@@ -359,7 +231,7 @@ def _choose_parameters(
 
 
 def _grown(
-    prob: _Problem, model: RobotModel, names: list[str], ident: Identifiability
+    prob: CalibrationProblem, model: RobotModel, names: list[str], ident: Identifiability
 ) -> list[str]:
     """Parameters identifiable at ``model`` that add a direction to the columns of ``names``
     (tried in the check's order; rank by the same rule as :func:`identify`), so that the
@@ -380,7 +252,7 @@ def _grown(
 
 
 def _dependencies(
-    prob: _Problem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
+    prob: CalibrationProblem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
 ) -> tuple[tuple[Dependency, ...], list[str]]:
     """For every parameter not in ``names``: is its column (at ``model``) in the span of the
     estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
@@ -413,19 +285,6 @@ def _dependencies(
         else:
             held.append(name)
     return tuple(deps), held
-
-
-def measurement_residuals(
-    model: RobotModel, measurements: MeasurementSet
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per measurement: position residual norm (mm) and orientation error angle (degrees, NaN
-    for kinds without orientation) of ``model``; each shape (N,)."""
-    prob = _Problem(model, measurements, Noise())
-    return prob.per_measurement(prob.raw_residuals(model))
-
-
-def _rms(x: np.ndarray) -> float:
-    return float(math.sqrt(float(np.mean(x**2)))) if x.size else 0.0
 
 
 def calibrate(
@@ -481,7 +340,7 @@ def _calibrate(
         _check_inputs(nominal, validation, robust, max_iterations, where="validation")
     sigma_known = noise is not None
     weights = noise if noise is not None else Noise()
-    prob = _Problem(nominal, measurements, weights)
+    prob = CalibrationProblem(nominal, measurements, weights)
     warnings: list[str] = []
 
     names, fixed = _choose_parameters(prob, nominal, parameters)
@@ -492,7 +351,7 @@ def _calibrate(
     messages: list[str] = []
     model = nominal
     for refit in range(MAX_REFITS + 1):
-        fit = _least_squares(prob, names, theta, base, "linear", 1.0, max_iterations)
+        fit = least_squares_fit(prob, names, theta, base, "linear", 1.0, max_iterations)
         iterations += fit.iterations
         converged &= fit.converged
         messages.append(fit.message)
@@ -519,16 +378,16 @@ def _calibrate(
     dof_factor = math.sqrt(n_rows / dof) if dof > 0 else 1.0
     inliers_rows = np.arange(n_rows)
     outliers: tuple[int, ...] = ()
-    raw = prob._raw(base)
+    raw = prob.raw_values(base)
     if robust != "none":
         # Graduated non-convexity: Cauchy fits with a scale that starts at the (normalized MAD)
         # spread of the plain residuals, which carry the gross errors smeared over every row,
         # and shrinks to the noise σ (σ known) or to the MAD of the inliers (σ unknown). This
         # finds the inliers; a Huber fit then starts next to its own optimum.
-        scale = max(_mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
+        scale = max(mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
         for _ in range(MAX_ANNEALING):
             theta = base[[prob.index[n] for n in names]]
-            fit = _least_squares(
+            fit = least_squares_fit(
                 prob,
                 names,
                 theta,
@@ -541,8 +400,8 @@ def _calibrate(
             converged &= fit.converged
             messages.append(fit.message)
             base = prob.values_for(names, fit.theta, base)
-            raw = prob._raw(base)
-            new_scale = _mad_scale(raw / prob.sigma, dof_factor)
+            raw = prob.raw_values(base)
+            new_scale = mad_scale(raw / prob.sigma, dof_factor)
             if sigma_known:
                 new_scale = max(new_scale, 1.0)
             if abs(new_scale - scale) <= 0.05 * scale:
@@ -552,16 +411,16 @@ def _calibrate(
             scale = 1.0
         if robust == "huber":
             theta = base[[prob.index[n] for n in names]]
-            fit = _least_squares(
+            fit = least_squares_fit(
                 prob, names, theta, base, "huber", ROBUST_SCALE["huber"] * scale, max_iterations
             )
             iterations += fit.iterations
             converged &= fit.converged
             messages.append(fit.message)
             base = prob.values_for(names, fit.theta, base)
-            raw = prob._raw(base)
+            raw = prob.raw_values(base)
             if not sigma_known:
-                scale = _mad_scale(raw / prob.sigma, dof_factor)
+                scale = mad_scale(raw / prob.sigma, dof_factor)
         model = prob.model_for(base)
         chi2 = prob.chi2_per_measurement(raw)
         k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
@@ -621,16 +480,16 @@ def _calibrate(
     if held:  # only possible with an explicit list
         warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
 
-    before_pos, before_ori = prob.per_measurement(prob._raw(prob.values0))
+    before_pos, before_ori = prob.per_measurement(prob.raw_values(prob.values0))
     after_pos, after_ori = prob.per_measurement(raw)
     inlier_mask = np.ones(len(prob.kinds), dtype=bool)
     inlier_mask[list(outliers)] = False
 
     val_rms = val_before = None
     if validation is not None:
-        vp = _Problem(nominal, validation, weights)
-        val_rms = _rms(vp.per_measurement(vp._raw(base))[0])
-        val_before = _rms(vp.per_measurement(vp._raw(vp.values0))[0])
+        vp = CalibrationProblem(nominal, validation, weights)
+        val_rms = rms(vp.per_measurement(vp.raw_values(base))[0])
+        val_before = rms(vp.per_measurement(vp.raw_values(vp.values0))[0])
     if robust == "none":
         big = prob.chi2_per_measurement(raw) / (s2 if math.isfinite(s2) and s2 > 0 else 1.0)
         k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
@@ -656,11 +515,11 @@ def _calibrate(
         residuals_after=after_pos,
         orientation_before_deg=before_ori,
         orientation_after_deg=after_ori,
-        rms_before_mm=_rms(before_pos),
-        rms_after_mm=_rms(after_pos),
+        rms_before_mm=rms(before_pos),
+        rms_after_mm=rms(after_pos),
         max_before_mm=float(before_pos.max()),
         max_after_mm=float(after_pos.max()),
-        rms_after_inliers_mm=_rms(after_pos[inlier_mask]),
+        rms_after_inliers_mm=rms(after_pos[inlier_mask]),
         validation_rms_mm=val_rms,
         validation_rms_before_mm=val_before,
         outliers=outliers,
@@ -694,3 +553,7 @@ def predicted_tcp_rms_mm(
 
     j_eval, _ = pose_jacobian(model, q_eval_deg, list(parameters), orientation=False)
     return predicted_rms_mm(e_w, j_eval)
+
+
+#: The problem class under its former private name (tests and older callers).
+_Problem = CalibrationProblem

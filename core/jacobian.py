@@ -152,6 +152,14 @@ def _pose_jacobian_t(
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
+    return _blocks_t(model, q, names, orientation)
+
+
+def _blocks_t(
+    model: RobotModel, q: np.ndarray, names: Sequence[str], orientation: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_pose_jacobian_t` for inputs already checked (``q`` (N, n) finite degrees,
+    ``names`` valid): the engine's inner loops validate once, at their boundary."""
     chain = compile_chain(model)
     index = chain.index_of()
     elements = np.array([index[name] for name in names], dtype=int)
@@ -161,6 +169,30 @@ def _pose_jacobian_t(
     blocks = j_pos if j_ori is None else np.concatenate([j_pos, j_ori], axis=1)
     # (L, rows, N) → (L, N, rows): rows of one pose adjacent, so Eᵀ is a reshape of it.
     return np.ascontiguousarray(blocks.transpose(0, 2, 1)), walk.origin.T
+
+
+def stacked_jacobian(
+    model: RobotModel,
+    q: np.ndarray,
+    names: Sequence[str],
+    row_pose: np.ndarray,
+    row_comp: np.ndarray,
+    sigma: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """E (m, L) of the seed's equations (5)–(6), divided row-wise by ``sigma`` (whitened) when
+    given, and the TCP positions (N, 3), for inputs already checked: ``q`` (N, n) finite
+    degrees, ``names`` valid, ``row_pose``/``row_comp`` from :func:`core.measurements.row_layout`.
+    For loops that re-linearize the same poses (estimation); :func:`error_propagation` is the
+    checking entry point."""
+    orientation = bool(np.any(row_comp >= 3))
+    jt, tcp = _blocks_t(model, q, names, orientation)
+    n_rows = jt.shape[2]
+    flat = jt.reshape(jt.shape[0], jt.shape[1] * n_rows)  # Eᵀ when every pose measures every row
+    if row_pose.size != flat.shape[1]:
+        flat = flat[:, row_pose * n_rows + row_comp]
+    if sigma is not None:
+        flat /= sigma[None, :]
+    return flat.T, tcp  # (m, L), Fortran-ordered: LAPACK's own layout
 
 
 def error_propagation(
@@ -183,16 +215,12 @@ def error_propagation(
     """
     q = model.check_q(q_deg)
     kinds_arr = check_kinds(kinds, q.shape[0])
-    orientation = bool(np.any(kinds_arr == "pose"))
-    jt, tcp = _pose_jacobian_t(model, q, parameters, orientation)
+    checked = (
+        model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
+    )
     row_pose, row_comp = row_layout(kinds_arr)
-    n_rows = jt.shape[2]
-    flat = jt.reshape(jt.shape[0], jt.shape[1] * n_rows)  # Eᵀ when every pose measures every row
-    if row_pose.size != flat.shape[1]:
-        flat = flat[:, row_pose * n_rows + row_comp]
-    if noise is not None:
-        flat /= noise.row_sigma(row_comp)[None, :]
-    E = flat.T  # (m, L), Fortran-ordered: LAPACK's own layout
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    E, tcp = stacked_jacobian(model, q, checked, row_pose, row_comp, sigma)
     names = tuple(model.parameter_names() if parameters is None else parameters)
     return ErrorPropagation(
         E=E,

@@ -1,0 +1,182 @@
+"""The calibration problem of one measurement set: whitened residual rows and their analytic
+Jacobian against one model family (:mod:`core.estimation` fits it).
+
+Residual rows follow ``core.measurements.row_layout``: position rows ``p_model − p_measured``
+(mm); orientation rows (kind ``pose``) ``δφ`` with ``R_model ≈ (I + [δφ]×) R_measured``
+(:func:`core.frames.rotation_error_rad`), whose derivative is the δφ block of E (the seed's
+equations (4)–(6), :func:`core.jacobian.stacked_jacobian`). The joint readings, the row layout
+and the row σ are checked and computed once, when the problem is built; every residual and
+Jacobian evaluation of the fit reuses them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from core.chain import compile_chain
+from core.frames import matrix_from_rpy_rad, rotation_error_rad
+from core.jacobian import stacked_jacobian
+from core.kinematics import walk_chain
+from core.measurement_set import MeasurementSet
+from core.measurements import Noise, row_layout
+from core.robot import RobotModel
+
+#: Normal-consistency factor of the median absolute deviation (σ = 1.4826 · MAD).
+MAD_TO_SIGMA = 1.4826
+
+
+class CalibrationProblem:
+    """Residuals and Jacobian of one measurement set against one model family."""
+
+    def __init__(self, nominal: RobotModel, meas: MeasurementSet, noise: Noise) -> None:
+        self.nominal = nominal
+        self.noise = noise
+        self.q_deg = meas.q_deg
+        self.q_rad = np.radians(meas.q_deg)
+        self.kinds = meas.kinds
+        self.chain = compile_chain(nominal)
+        self.index = self.chain.index_of()
+        self.values0 = nominal.parameter_vector(self.chain.names)
+        row_pose, row_comp = row_layout(meas.kinds)
+        self.row_pose, self.row_comp = row_pose, row_comp
+        self.sigma = noise.row_sigma(row_comp)
+        self.pos_rows = np.flatnonzero(row_comp < 3)
+        one_row = ~np.isin(meas.kinds, ("pose", "position"))
+        col = np.where(one_row[row_pose], 0, row_comp)
+        self.pos_pose = row_pose[self.pos_rows]
+        self.pos_comp = row_comp[self.pos_rows]
+        self.pos_value = meas.values[self.pos_pose, col[self.pos_rows]]
+        self.ori_rows = np.flatnonzero(row_comp >= 3)
+        self.pose_idx = np.flatnonzero(meas.kinds == "pose")
+        self.r_meas = matrix_from_rpy_rad(np.radians(meas.values[self.pose_idx, 3:6]))
+        # orientation row → position of its pose within pose_idx
+        where = np.full(len(meas.kinds), -1)
+        where[self.pose_idx] = np.arange(self.pose_idx.size)
+        self.ori_slot = where[row_pose[self.ori_rows]]
+        self.ori_comp = row_comp[self.ori_rows] - 3
+        self.n_rows = row_pose.size
+
+    def raw_residuals(self, model: RobotModel) -> np.ndarray:
+        """Unwhitened residual rows (mm, rad) of ``model``, shape (m,)."""
+        values = model.parameter_vector(self.chain.names)
+        return self.raw_values(values)
+
+    def raw_values(self, values: np.ndarray) -> np.ndarray:
+        walk = walk_chain(self.chain, values, self.q_rad)
+        out = np.empty(self.n_rows)
+        out[self.pos_rows] = walk.origin[self.pos_comp, self.pos_pose] - self.pos_value
+        if self.ori_rows.size:
+            r_model = walk.axes[:, :, self.pose_idx].transpose(2, 1, 0)
+            dphi = rotation_error_rad(r_model, self.r_meas)
+            out[self.ori_rows] = dphi[self.ori_slot, self.ori_comp]
+        return out
+
+    _raw = raw_values  # former private name (tests use it)
+
+    def values_for(self, names: Sequence[str], theta: np.ndarray, base: np.ndarray) -> np.ndarray:
+        values = base.copy()
+        values[[self.index[n] for n in names]] = theta
+        return values
+
+    def model_for(self, values: np.ndarray) -> RobotModel:
+        return self.nominal.with_parameters(self.chain.names, values)
+
+    def whitened_jacobian(self, model: RobotModel, names: Sequence[str]) -> np.ndarray:
+        """``E_w`` (m, L) at ``model`` (``names`` valid; rows whitened by the stored σ)."""
+        e_w, _ = stacked_jacobian(
+            model, self.q_deg, list(names), self.row_pose, self.row_comp, self.sigma
+        )
+        return e_w
+
+    def per_measurement(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position residual norm (mm) and orientation angle (deg, NaN if none), each (N,)."""
+        n = len(self.kinds)
+        pos = np.sqrt(np.bincount(self.pos_pose, weights=raw[self.pos_rows] ** 2, minlength=n))
+        ori = np.full(n, np.nan)
+        if self.ori_rows.size:
+            ang = np.sqrt(
+                np.bincount(
+                    self.ori_slot, weights=raw[self.ori_rows] ** 2, minlength=len(self.pose_idx)
+                )
+            )
+            ori[self.pose_idx] = np.degrees(ang)
+        return pos, ori
+
+    def chi2_per_measurement(self, raw: np.ndarray) -> np.ndarray:
+        """Squared whitened residual summed over each measurement's rows, (N,)."""
+        return np.bincount(
+            self.row_pose, weights=(raw / self.sigma) ** 2, minlength=len(self.kinds)
+        )
+
+
+@dataclass
+class Fit:
+    """One least-squares fit: the estimate (internal units), Jacobian evaluations, whether a
+    tolerance was met, and scipy's message."""
+
+    theta: np.ndarray
+    iterations: int
+    converged: bool
+    message: str
+
+
+def least_squares_fit(
+    prob: CalibrationProblem,
+    names: list[str],
+    theta0: np.ndarray,
+    base: np.ndarray,
+    loss: str,
+    f_scale: float,
+    max_iterations: int,
+    rows: np.ndarray | None = None,
+) -> Fit:
+    """One nonlinear least-squares fit over ``names`` (internal units), other values ``base``."""
+
+    def fun(theta: np.ndarray) -> np.ndarray:
+        r = prob.raw_values(prob.values_for(names, theta, base)) / prob.sigma
+        return r if rows is None else r[rows]
+
+    def jac(theta: np.ndarray) -> np.ndarray:
+        model = prob.model_for(prob.values_for(names, theta, base))
+        e = prob.whitened_jacobian(model, names)
+        return e if rows is None else e[rows]
+
+    m = prob.n_rows if rows is None else rows.size
+    method = "lm" if loss == "linear" and m >= len(names) else "trf"
+    res = scipy.optimize.least_squares(
+        fun,
+        theta0,
+        jac=jac,
+        method=method,
+        loss=loss,
+        f_scale=f_scale,
+        x_scale="jac",
+        max_nfev=max_iterations,
+    )
+    if res.status < 0:  # improper input: a bug of ours, not the caller's
+        raise RuntimeError(f"least_squares failed: {res.message}")
+    njev = int(res.njev) if res.njev is not None else int(res.nfev)
+    return Fit(res.x, njev, bool(res.status > 0), str(res.message))
+
+
+def mad_scale(r_w: np.ndarray, dof_factor: float) -> float:
+    mad = float(np.median(np.abs(r_w - np.median(r_w))))
+    return max(MAD_TO_SIGMA * mad * dof_factor, 1e-12)
+
+
+def measurement_residuals(
+    model: RobotModel, measurements: MeasurementSet
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per measurement: position residual norm (mm) and orientation error angle (degrees, NaN
+    for kinds without orientation) of ``model``; each shape (N,)."""
+    prob = CalibrationProblem(model, measurements, Noise())
+    return prob.per_measurement(prob.raw_residuals(model))
+
+
+def rms(x: np.ndarray) -> float:
+    return float(math.sqrt(float(np.mean(x**2)))) if x.size else 0.0
