@@ -20,6 +20,7 @@ import scipy.optimize
 
 from core.chain import compile_chain
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
+from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import stacked_jacobian
 from core.kinematics import walk_chain
 from core.measurement_set import MeasurementSet
@@ -167,6 +168,63 @@ def least_squares_fit(
 def mad_scale(r_w: np.ndarray, dof_factor: float) -> float:
     mad = float(np.median(np.abs(r_w - np.median(r_w))))
     return max(MAD_TO_SIGMA * mad * dof_factor, 1e-12)
+
+
+def grown_parameters(
+    prob: CalibrationProblem, model: RobotModel, names: list[str], ident: Identifiability
+) -> list[str]:
+    """Parameters identifiable at ``model`` that add a direction to the columns of ``names``
+    (tried in the check's order; rank by the same rule as :func:`identify`), so that the
+    parameters already estimated stay estimated."""
+    candidates = [n for n in ident.identifiable if n not in names]
+    cols = names + candidates
+    e = prob.whitened_jacobian(model, cols)
+    kept = list(range(len(names)))
+    rank = identify(e[:, kept], names, ident.rtol).rank
+    added = []
+    for j in range(len(names), len(cols)):
+        trial = identify(e[:, kept + [j]], [cols[i] for i in kept + [j]], ident.rtol).rank
+        if trial > rank:
+            kept.append(j)
+            rank = trial
+            added.append(cols[j])
+    return added
+
+
+def dependencies_at(
+    prob: CalibrationProblem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
+) -> tuple[tuple[Dependency, ...], list[str]]:
+    """For every parameter not in ``names``: is its column (at ``model``) in the span of the
+    estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
+    dependent ones with their combinations, and the names of the others (held, not dependent)."""
+    all_names = model.parameter_names()
+    others = [n for n in all_names if n not in set(names)]
+    if not others:
+        return (), []
+    e = prob.whitened_jacobian(model, names + others)
+    norms = np.linalg.norm(e, axis=0)
+    norms = np.where(norms > rtol * norms.max(initial=0.0), norms, 0.0)
+    unit = e / np.where(norms > 0, norms, 1.0)
+    k = len(names)
+    coef, *_ = np.linalg.lstsq(unit[:, :k], unit[:, k:], rcond=None)
+    resid = np.linalg.norm(unit[:, k:] - unit[:, :k] @ coef, axis=0)
+    deps, held = [], []
+    for j, name in enumerate(others):
+        if norms[k + j] == 0.0:
+            deps.append(Dependency(name, (), ()))
+        elif resid[j] <= rtol:
+            c = coef[:, j]
+            big = np.flatnonzero(np.abs(c) > 1e-6)
+            deps.append(
+                Dependency(
+                    name,
+                    tuple(names[b] for b in big),
+                    tuple(float(c[b] * norms[k + j] / norms[b]) for b in big),
+                )
+            )
+        else:
+            held.append(name)
+    return tuple(deps), held
 
 
 def measurement_residuals(

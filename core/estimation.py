@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
@@ -44,13 +44,15 @@ import scipy.stats
 from core.blas import single_threaded_blas
 from core.calibration_problem import (
     CalibrationProblem,
+    dependencies_at,
+    grown_parameters,
     least_squares_fit,
     mad_scale,
     measurement_residuals,
     rms,
 )
 from core.errors import EstimationError
-from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
+from core.identifiability import Dependency, identify
 from core.jacobian import error_propagation
 from core.measurement_set import MeasurementError, MeasurementSet
 from core.measurements import Noise
@@ -153,19 +155,24 @@ class CalibrationResult(Outcome):
         return self.status == "converged"
 
 
-def _check_inputs(
-    nominal: RobotModel,
-    measurements: MeasurementSet,
-    robust: str,
-    max_iterations: int,
-    where: str = "measurements",
-) -> None:
+def _check_measurements(nominal: RobotModel, measurements: object, where: str) -> None:
     if not isinstance(measurements, MeasurementSet):
         raise EstimationError("expected a MeasurementSet", field=where)
     try:
         nominal.check_q(measurements.q_deg, where=f"{where}.q")
     except ModelError as exc:
         raise EstimationError(exc.message, field=exc.field) from None
+
+
+def _check_inputs(
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    validation: MeasurementSet | None,
+    robust: str,
+    max_iterations: int,
+) -> None:
+    """Every input of :func:`calibrate` checked once (the fit's inner loops trust them)."""
+    _check_measurements(nominal, measurements, "measurements")
     if robust not in ROBUST_LOSSES:
         raise EstimationError(
             f"expected one of {list(ROBUST_LOSSES)}, got {robust!r}", field="robust"
@@ -178,6 +185,8 @@ def _check_inputs(
         raise EstimationError(
             f"expected a positive integer, got {max_iterations!r}", field="max_iterations"
         )
+    if validation is not None:
+        _check_measurements(nominal, validation, "validation")
 
 
 def _format_dependency(dep: Dependency) -> str:
@@ -230,63 +239,6 @@ def _choose_parameters(
     return names, True
 
 
-def _grown(
-    prob: CalibrationProblem, model: RobotModel, names: list[str], ident: Identifiability
-) -> list[str]:
-    """Parameters identifiable at ``model`` that add a direction to the columns of ``names``
-    (tried in the check's order; rank by the same rule as :func:`identify`), so that the
-    parameters already estimated stay estimated."""
-    candidates = [n for n in ident.identifiable if n not in names]
-    cols = names + candidates
-    e = prob.whitened_jacobian(model, cols)
-    kept = list(range(len(names)))
-    rank = identify(e[:, kept], names, ident.rtol).rank
-    added = []
-    for j in range(len(names), len(cols)):
-        trial = identify(e[:, kept + [j]], [cols[i] for i in kept + [j]], ident.rtol).rank
-        if trial > rank:
-            kept.append(j)
-            rank = trial
-            added.append(cols[j])
-    return added
-
-
-def _dependencies(
-    prob: CalibrationProblem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
-) -> tuple[tuple[Dependency, ...], list[str]]:
-    """For every parameter not in ``names``: is its column (at ``model``) in the span of the
-    estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
-    dependent ones with their combinations, and the names of the others (held, not dependent)."""
-    all_names = model.parameter_names()
-    others = [n for n in all_names if n not in set(names)]
-    if not others:
-        return (), []
-    e = prob.whitened_jacobian(model, names + others)
-    norms = np.linalg.norm(e, axis=0)
-    norms = np.where(norms > rtol * norms.max(initial=0.0), norms, 0.0)
-    unit = e / np.where(norms > 0, norms, 1.0)
-    k = len(names)
-    coef, *_ = np.linalg.lstsq(unit[:, :k], unit[:, k:], rcond=None)
-    resid = np.linalg.norm(unit[:, k:] - unit[:, :k] @ coef, axis=0)
-    deps, held = [], []
-    for j, name in enumerate(others):
-        if norms[k + j] == 0.0:
-            deps.append(Dependency(name, (), ()))
-        elif resid[j] <= rtol:
-            c = coef[:, j]
-            big = np.flatnonzero(np.abs(c) > 1e-6)
-            deps.append(
-                Dependency(
-                    name,
-                    tuple(names[b] for b in big),
-                    tuple(float(c[b] * norms[k + j] / norms[b]) for b in big),
-                )
-            )
-        else:
-            held.append(name)
-    return tuple(deps), held
-
-
 def calibrate(
     nominal: RobotModel,
     measurements: MeasurementSet,
@@ -325,134 +277,151 @@ def calibrate(
         )
 
 
-def _calibrate(
-    nominal: RobotModel,
-    measurements: MeasurementSet,
-    parameters: Sequence[str] | None,
-    noise: Noise | None,
-    robust: str,
-    validation: MeasurementSet | None,
-    max_iterations: int,
-) -> CalibrationResult:
-    start = time.perf_counter()
-    _check_inputs(nominal, measurements, robust, max_iterations)
-    if validation is not None:
-        _check_inputs(nominal, validation, robust, max_iterations, where="validation")
-    sigma_known = noise is not None
-    weights = noise if noise is not None else Noise()
-    prob = CalibrationProblem(nominal, measurements, weights)
-    warnings: list[str] = []
+@dataclass
+class _Run:
+    """The state one calibration carries from step to step: the current parameter values
+    (internal units, every chain parameter), the estimated names, and the bookkeeping."""
 
-    names, fixed = _choose_parameters(prob, nominal, parameters)
-    base = prob.values0.copy()
-    theta = base[[prob.index[n] for n in names]]
-    iterations = 0
-    converged = True
-    messages: list[str] = []
-    model = nominal
+    base: np.ndarray
+    names: list[str]
+    iterations: int = 0
+    converged: bool = True
+    messages: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def fit(self, prob: CalibrationProblem, loss: str, f_scale: float, max_iterations: int) -> None:
+        """One least-squares fit of ``names`` from the current values; the values move."""
+        theta = self.base[[prob.index[n] for n in self.names]]
+        fit = least_squares_fit(prob, self.names, theta, self.base, loss, f_scale, max_iterations)
+        self.iterations += fit.iterations
+        self.converged &= fit.converged
+        self.messages.append(fit.message)
+        self.base = prob.values_for(self.names, fit.theta, self.base)
+
+
+@dataclass(frozen=True)
+class _RobustFit:
+    """What the robust step leaves: residual rows (mm, rad), the robust scale s, the flagged
+    measurements and the residual rows of the others."""
+
+    raw: np.ndarray
+    scale: float
+    outliers: tuple[int, ...]
+    inlier_rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Statistics:
+    """Gauss–Markov statistics at the solution (module docstring)."""
+
+    s2: float
+    reduced_chi2: float
+    covariance: np.ndarray
+    std: np.ndarray
+    correlation: np.ndarray
+
+
+def _fit_and_grow(
+    prob: CalibrationProblem, run: _Run, fixed: bool, max_iterations: int
+) -> RobotModel:
+    """Plain least squares; unless the parameters were given, re-check the identifiability at
+    the estimate and re-fit while the identified set grows (at most ``MAX_REFITS`` times)."""
+    model = prob.nominal
     for refit in range(MAX_REFITS + 1):
-        fit = least_squares_fit(prob, names, theta, base, "linear", 1.0, max_iterations)
-        iterations += fit.iterations
-        converged &= fit.converged
-        messages.append(fit.message)
-        base = prob.values_for(names, fit.theta, base)
-        model = prob.model_for(base)
+        run.fit(prob, "linear", 1.0, max_iterations)
+        model = prob.model_for(run.base)
         if fixed:
             break
         all_names = model.parameter_names()
         ident = identify(prob.whitened_jacobian(model, all_names), all_names)
-        if ident.rank <= len(names) or refit == MAX_REFITS:
+        if ident.rank <= len(run.names) or refit == MAX_REFITS:
             break
-        grown = _grown(prob, model, names, ident)
+        grown = grown_parameters(prob, model, run.names, ident)
         if not grown:
             break
-        warnings.append(
-            f"the measurements identify {ident.rank} parameters at the estimate but {len(names)} "
-            f"at the start; re-fitted with {grown} added"
+        run.warnings.append(
+            f"the measurements identify {ident.rank} parameters at the estimate but "
+            f"{len(run.names)} at the start; re-fitted with {grown} added"
         )
-        names = names + grown
-        theta = base[[prob.index[n] for n in names]]
+        run.names = run.names + grown
+    return model
 
-    n_rows = prob.n_rows
-    dof = n_rows - len(names)
-    dof_factor = math.sqrt(n_rows / dof) if dof > 0 else 1.0
-    inliers_rows = np.arange(n_rows)
-    outliers: tuple[int, ...] = ()
-    raw = prob.raw_values(base)
-    if robust != "none":
-        # Graduated non-convexity: Cauchy fits with a scale that starts at the (normalized MAD)
-        # spread of the plain residuals, which carry the gross errors smeared over every row,
-        # and shrinks to the noise σ (σ known) or to the MAD of the inliers (σ unknown). This
-        # finds the inliers; a Huber fit then starts next to its own optimum.
-        scale = max(mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
-        for _ in range(MAX_ANNEALING):
-            theta = base[[prob.index[n] for n in names]]
-            fit = least_squares_fit(
-                prob,
-                names,
-                theta,
-                base,
-                "cauchy",
-                ROBUST_SCALE["cauchy"] * scale,
-                max_iterations,
-            )
-            iterations += fit.iterations
-            converged &= fit.converged
-            messages.append(fit.message)
-            base = prob.values_for(names, fit.theta, base)
-            raw = prob.raw_values(base)
-            new_scale = mad_scale(raw / prob.sigma, dof_factor)
-            if sigma_known:
-                new_scale = max(new_scale, 1.0)
-            if abs(new_scale - scale) <= 0.05 * scale:
-                break
-            scale = new_scale
+
+def _robust_refit(
+    prob: CalibrationProblem,
+    run: _Run,
+    robust: str,
+    sigma_known: bool,
+    dof_factor: float,
+    max_iterations: int,
+) -> _RobustFit:
+    """Under a robust loss, the graduated Cauchy fits, the Huber fit and the outlier test
+    (module docstring); with ``robust="none"`` the plain solution, nothing flagged."""
+    raw = prob.raw_values(run.base)
+    if robust == "none":
+        return _RobustFit(raw, math.nan, (), np.arange(prob.n_rows))
+    # Graduated non-convexity: Cauchy fits with a scale that starts at the (normalized MAD)
+    # spread of the plain residuals, which carry the gross errors smeared over every row,
+    # and shrinks to the noise σ (σ known) or to the MAD of the inliers (σ unknown). This
+    # finds the inliers; a Huber fit then starts next to its own optimum.
+    scale = max(mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
+    for _ in range(MAX_ANNEALING):
+        run.fit(prob, "cauchy", ROBUST_SCALE["cauchy"] * scale, max_iterations)
+        raw = prob.raw_values(run.base)
+        new_scale = mad_scale(raw / prob.sigma, dof_factor)
         if sigma_known:
-            scale = 1.0
-        if robust == "huber":
-            theta = base[[prob.index[n] for n in names]]
-            fit = least_squares_fit(
-                prob, names, theta, base, "huber", ROBUST_SCALE["huber"] * scale, max_iterations
-            )
-            iterations += fit.iterations
-            converged &= fit.converged
-            messages.append(fit.message)
-            base = prob.values_for(names, fit.theta, base)
-            raw = prob.raw_values(base)
-            if not sigma_known:
-                scale = mad_scale(raw / prob.sigma, dof_factor)
-        model = prob.model_for(base)
-        chi2 = prob.chi2_per_measurement(raw)
-        k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
-        limit = scale**2 * scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)
-        flagged = np.flatnonzero(chi2 > limit)
-        outliers = tuple(int(i) for i in flagged)
-        inliers_rows = np.flatnonzero(~np.isin(prob.row_pose, flagged))
+            new_scale = max(new_scale, 1.0)
+        if abs(new_scale - scale) <= 0.05 * scale:
+            break
+        scale = new_scale
+    if sigma_known:
+        scale = 1.0
+    if robust == "huber":
+        run.fit(prob, "huber", ROBUST_SCALE["huber"] * scale, max_iterations)
+        raw = prob.raw_values(run.base)
+        if not sigma_known:
+            scale = mad_scale(raw / prob.sigma, dof_factor)
+    chi2 = prob.chi2_per_measurement(raw)
+    k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
+    limit = scale**2 * scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)
+    flagged = np.flatnonzero(chi2 > limit)
+    inlier_rows = np.flatnonzero(~np.isin(prob.row_pose, flagged))
+    return _RobustFit(raw, scale, tuple(int(i) for i in flagged), inlier_rows)
 
-    # Statistics at the solution.
-    e_w = prob.whitened_jacobian(model, names)[inliers_rows]
-    r_w = (raw / prob.sigma)[inliers_rows]
-    dof_in = inliers_rows.size - len(names)
+
+def _statistics(
+    prob: CalibrationProblem,
+    model: RobotModel,
+    run: _Run,
+    robust_fit: _RobustFit,
+    robust: str,
+    sigma_known: bool,
+) -> _Statistics:
+    """``C = s² (J_wᵀ J_w)⁻¹`` over the inlier rows, with s per the module docstring."""
+    names, rows = run.names, robust_fit.inlier_rows
+    e_w = prob.whitened_jacobian(model, names)[rows]
+    r_w = (robust_fit.raw / prob.sigma)[rows]
+    dof_in = rows.size - len(names)
     reduced_chi2 = float(np.sum(r_w**2) / dof_in) if dof_in > 0 else math.nan
     if sigma_known:
         s2 = 1.0
         if dof_in > 0 and reduced_chi2 > 4.0:
-            warnings.append(
+            run.warnings.append(
                 f"the residuals are {math.sqrt(reduced_chi2):.3g}× the given noise σ: the model "
                 "or the noise figure is wrong (standard errors assume the given σ)"
             )
     elif robust != "none":
-        s2 = scale**2
+        s2 = robust_fit.scale**2
     elif dof_in > 0:
         s2 = reduced_chi2
     else:
         s2 = math.nan
-        warnings.append(
+        run.warnings.append(
             "as many rows as parameters and no noise given: standard errors cannot be estimated"
         )
     _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
     if sv.size < len(names) or sv.min() <= sv.max() * 1e-12:
-        warnings.append(
+        run.warnings.append(
             "the parameters are not identifiable at the solution (EᵀE singular): standard "
             "errors and correlations are undefined (NaN)"
         )
@@ -463,54 +432,73 @@ def _calibrate(
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
     np.fill_diagonal(corr, 1.0)
+    return _Statistics(s2, reduced_chi2, cov, std, corr)
 
-    estimates = []
+
+def _estimates(
+    nominal: RobotModel, model: RobotModel, names: list[str], std: np.ndarray
+) -> tuple[ParameterEstimate, ...]:
+    """Nominal, estimate and standard error per name, in interface units (mm, degrees)."""
     nominal_vec = nominal.parameter_vector(names)
     est_vec = model.parameter_vector(names)
+    out = []
     for i, name in enumerate(names):
         to_shown = math.degrees if name.split(".", 1)[1] in ANGLE_FIELDS else float
-        estimates.append(
+        out.append(
             ParameterEstimate(
                 name, to_shown(nominal_vec[i]), to_shown(est_vec[i]), to_shown(std[i])
             )
         )
+    return tuple(out)
 
-    deps, held = _dependencies(prob, model, names)
-    unident = tuple(d.name for d in deps)
+
+def _result(
+    prob: CalibrationProblem,
+    model: RobotModel,
+    run: _Run,
+    robust_fit: _RobustFit,
+    stats: _Statistics,
+    robust: str,
+    validation: MeasurementSet | None,
+    start: float,
+) -> CalibrationResult:
+    """The :class:`CalibrationResult`: dependencies, residuals before/after, validation RMS,
+    the 3σ note under plain least squares, status and message."""
+    nominal, names, raw, s2 = prob.nominal, run.names, robust_fit.raw, stats.s2
+    outliers = robust_fit.outliers
+    deps, held = dependencies_at(prob, model, names)
     if held:  # only possible with an explicit list
-        warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
-
+        run.warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
     before_pos, before_ori = prob.per_measurement(prob.raw_values(prob.values0))
     after_pos, after_ori = prob.per_measurement(raw)
     inlier_mask = np.ones(len(prob.kinds), dtype=bool)
     inlier_mask[list(outliers)] = False
-
     val_rms = val_before = None
     if validation is not None:
-        vp = CalibrationProblem(nominal, validation, weights)
-        val_rms = rms(vp.per_measurement(vp.raw_values(base))[0])
+        vp = CalibrationProblem(nominal, validation, prob.noise)
+        val_rms = rms(vp.per_measurement(vp.raw_values(run.base))[0])
         val_before = rms(vp.per_measurement(vp.raw_values(vp.values0))[0])
     if robust == "none":
         big = prob.chi2_per_measurement(raw) / (s2 if math.isfinite(s2) and s2 > 0 else 1.0)
         k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
         n_big = int(np.sum(big > scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)))
         if n_big:
-            warnings.append(
+            run.warnings.append(
                 f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
             )
-    status: Status = "converged" if converged else "iteration_limit"
+    status: Status = "converged" if run.converged else "iteration_limit"
     message = (
-        f"estimated {len(names)} parameters from {len(prob.kinds)} measurements ({n_rows} rows)"
-        f" in {len(messages)} fit(s): {messages[-1]}"
+        f"estimated {len(names)} parameters from {len(prob.kinds)} measurements "
+        f"({prob.n_rows} rows) in {len(run.messages)} fit(s): {run.messages[-1]}"
     )
     return CalibrationResult(
         model=model,
-        estimates=tuple(estimates),
+        estimates=_estimates(nominal, model, names, stats.std),
         parameters=tuple(names),
-        unidentifiable=unident,
+        unidentifiable=tuple(d.name for d in deps),
         dependencies=deps,
-        correlation=corr,
-        covariance=cov,
+        correlation=stats.correlation,
+        covariance=stats.covariance,
         residuals_before=before_pos,
         residuals_after=after_pos,
         orientation_before_deg=before_ori,
@@ -524,13 +512,40 @@ def _calibrate(
         validation_rms_before_mm=val_before,
         outliers=outliers,
         sigma_scale=float(math.sqrt(s2)) if math.isfinite(s2) else math.nan,
-        reduced_chi2=reduced_chi2,
-        iterations=iterations,
+        reduced_chi2=stats.reduced_chi2,
+        iterations=run.iterations,
         status=status,
         message=message,
         elapsed_s=time.perf_counter() - start,
-        warnings=tuple(warnings),
+        warnings=tuple(run.warnings),
     )
+
+
+def _calibrate(
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    parameters: Sequence[str] | None,
+    noise: Noise | None,
+    robust: str,
+    validation: MeasurementSet | None,
+    max_iterations: int,
+) -> CalibrationResult:
+    """:func:`calibrate` in its steps: check, choose the parameters, fit (and grow the set),
+    robust re-fit and outliers, statistics, result."""
+    start = time.perf_counter()
+    _check_inputs(nominal, measurements, validation, robust, max_iterations)
+    sigma_known = noise is not None
+    prob = CalibrationProblem(nominal, measurements, noise if noise is not None else Noise())
+    names, fixed = _choose_parameters(prob, nominal, parameters)
+    run = _Run(base=prob.values0.copy(), names=names)
+    model = _fit_and_grow(prob, run, fixed, max_iterations)
+    dof = prob.n_rows - len(run.names)
+    dof_factor = math.sqrt(prob.n_rows / dof) if dof > 0 else 1.0
+    robust_fit = _robust_refit(prob, run, robust, sigma_known, dof_factor, max_iterations)
+    if robust != "none":
+        model = prob.model_for(run.base)
+    stats = _statistics(prob, model, run, robust_fit, robust, sigma_known)
+    return _result(prob, model, run, robust_fit, stats, robust, validation, start)
 
 
 def predicted_tcp_rms_mm(
