@@ -198,7 +198,7 @@ def stacked_jacobian(
 def error_propagation(
     model: RobotModel,
     q_deg: np.ndarray,
-    kinds: str | Sequence[str] = "position",
+    kinds: str | Sequence[str] | np.ndarray = "position",
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
 ) -> ErrorPropagation:
