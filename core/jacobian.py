@@ -141,6 +141,15 @@ def pose_jacobian(
     return jt.transpose(1, 2, 0), tcp
 
 
+def pose_blocks(
+    model: RobotModel, q: np.ndarray, names: Sequence[str], orientation: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pose_jacobian` for inputs already checked (``q`` (N, n) finite degrees, ``names``
+    valid), so that one call validates its input once: blocks (N, 6 or 3, L), TCP (N, 3)."""
+    jt, tcp = _blocks_t(model, q, names, orientation)
+    return jt.transpose(1, 2, 0), tcp
+
+
 def _pose_jacobian_t(
     model: RobotModel,
     q_deg: np.ndarray,

@@ -18,8 +18,8 @@ import numpy as np
 
 from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
-from core.jacobian import error_propagation, pose_jacobian
-from core.measurements import Noise
+from core.jacobian import pose_blocks, stacked_jacobian
+from core.measurements import Noise, check_kinds, row_layout
 from core.robot import RobotModel
 from core.vocabulary import Outcome
 
@@ -193,30 +193,35 @@ def assess_poses(
     )
     if not names:
         raise InputError("expected at least one parameter name", field="parameters")
-    ep = error_propagation(model, q_deg, kinds, names, noise)
-    ident = identify(ep.E, names)
+    q = model.check_q(q_deg)
+    kinds_arr = check_kinds(kinds, q.shape[0])
+    row_pose, row_comp = row_layout(kinds_arr)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    E_all, _ = stacked_jacobian(model, q, names, row_pose, row_comp, sigma)
+    n_poses = int(q.shape[0])
+    ident = identify(E_all, names)
     if parameters is not None and ident.unidentifiable:
         raise IdentifiabilityError(ident, "parameters")
     if not ident.identifiable:
         raise IdentifiabilityError(ident, "poses")
     column = {n: i for i, n in enumerate(names)}
-    E = ep.E[:, [column[n] for n in ident.identifiable]]
-    indices = observability_indices(E, ep.n_poses)
+    E = E_all[:, [column[n] for n in ident.identifiable]]
+    indices = observability_indices(E, n_poses)
     predicted = None
     if noise is not None and indices.O3 > 0:
-        q_eval = model.check_q(q_deg if eval_q_deg is None else eval_q_deg, "eval_q")
-        J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
+        q_eval = q if eval_q_deg is None else model.check_q(eval_q_deg, "eval_q")
+        J_eval = pose_blocks(model, q_eval, ident.identifiable, orientation=False)[0]
         predicted = predicted_rms_mm(E, J_eval)
     return PoseAssessment(
         indices=indices,
         parameters=ident.identifiable,
         identifiability=ident,
         predicted_rms_mm=predicted,
-        n_poses=ep.n_poses,
+        n_poses=n_poses,
         n_rows=int(E.shape[0]),
         status="converged",
         message=(
-            f"{len(ident.identifiable)} of {len(names)} parameters identified by {ep.n_poses}"
+            f"{len(ident.identifiable)} of {len(names)} parameters identified by {n_poses}"
             f" poses ({E.shape[0]} rows)"
         ),
         elapsed_s=time.perf_counter() - start,
