@@ -283,3 +283,19 @@ def test_a_well_formed_request_id_is_honoured_and_a_bad_one_replaced(shared_clie
     for bad in ("", "a b", "x" * 200, "<script>"):
         r = shared_client.get("/healthz", headers={"X-Request-ID": bad})
         assert r.headers["x-request-id"] != bad and len(r.headers["x-request-id"]) == 32
+
+
+def test_the_app_errors_pickle() -> None:
+    """They cross the engine worker boundary (spawned processes) intact."""
+    import pickle
+
+    from app.errors import EngineDefect, EngineUnavailableError, InputError
+    from core.errors import InputError as CoreInputError
+
+    err = InputError(("body", "candidates", 4, "q"), "expected 6 joint values")
+    back = pickle.loads(pickle.dumps(err))
+    assert isinstance(back, CoreInputError)
+    assert (back.loc, back.msg, back.field) == (err.loc, err.msg, "candidates[4].q")
+    defect = pickle.loads(pickle.dumps(EngineDefect("KeyError", "'k'", "Traceback ...")))
+    assert (defect.kind, defect.message, defect.trace) == ("KeyError", "'k'", "Traceback ...")
+    assert str(pickle.loads(pickle.dumps(EngineUnavailableError("retry")))) == "retry"
