@@ -24,7 +24,8 @@ import numpy as np
 from core.blas import blas_single_threaded
 from core.errors import SelectionError
 from core.i_bound import RelaxationBound, relaxation_bound
-from core.i_optimal import IState, WorkProblem, select_i, trace_w_inv
+from core.i_optimal import select_i
+from core.i_state import IState, WorkProblem, trace_w_inv
 from core.relaxation import project_capped_simplex
 from core.vocabulary import Outcome
 

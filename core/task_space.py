@@ -144,9 +144,11 @@ def work_poses_in_box(
         cand = generate_candidates(
             model, int(count), "position", seed=seed, box_min_mm=box_min_mm, box_max_mm=box_max_mm
         )
-    except InputError:
-        raise
-    except ValueError as exc:  # generate_candidates names box.min / box.max in its message
+    except InputError as exc:  # generate_candidates names box, box.min, box.max or count
+        sub = exc.field or "box"
+        name = f"{field}{sub[3:]}" if sub.startswith("box") else f"{field}.{sub}"
+        raise InputError(exc.message, field=name) from None
+    except ValueError as exc:  # older messages: "box.min: …"
         text = str(exc)
         name, _, message = text.partition(": ")
         sub = name if name in ("box.min", "box.max") else "box"

@@ -70,3 +70,11 @@ def exhaustive_logdet(case: Case, count: int) -> float:
         if sign > 0:
             best = max(best, ld)
     return best
+
+
+def medium_case(kinds="position", n=300) -> tuple[np.ndarray, np.ndarray]:
+    """(U, W) of n candidates on every identifiable parameter (L = 27 for position)."""
+    cand = generate_candidates(MODEL, n, kinds, seed=5)
+    blk = information_blocks(MODEL, cand.q_deg, cand.kinds, None, NOISE)
+    work = work_region(MODEL, generate_candidates(MODEL, 50, seed=6).q_deg, blk.parameters)
+    return blk.U, work.W
