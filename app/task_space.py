@@ -51,9 +51,10 @@ def measured_arrays(
     return mq, np.array(rows_k, dtype="<U8"), used
 
 
-def work_spec(body: SelectionRequest) -> WorkSpec:
+def work_spec(body: SelectionRequest) -> WorkSpec | None:
     work = body.work
-    assert work is not None  # the request validator requires it for criterion I
+    if work is None:  # D without work (the validator requires it for I)
+        return None
     return WorkSpec(
         q_deg=None if work.q is None else np.asarray(work.q, dtype=float),
         box_min_mm=None if work.box is None else work.box.min,
@@ -76,7 +77,7 @@ def run_args(
 ) -> tuple[tuple[Any, ...], dict[str, Any], list[int]]:
     """Arguments of :func:`select_for_work`, and the candidate positions it chooses from
     (the candidates not already measured)."""
-    if body.noise is None:
+    if body.criterion == "I" and body.noise is None:
         raise InputError(
             ("body", "noise"),
             "criterion 'I' predicts the TCP error in mm and needs 'noise' (position_mm,"
@@ -97,6 +98,7 @@ def run_args(
     where = {i: k for k, i in enumerate(keep)}
     args = (model, q[keep], kinds[keep], work_spec(body), core_noise(body.noise))
     kwargs: dict[str, Any] = {
+        "criterion": body.criterion,
         "count": body.count,
         "target_rms_mm": body.target_rms_mm,
         "measured_q_deg": mq if len(mq) else None,
@@ -116,12 +118,9 @@ def task_space_body(result: TaskSpaceSelection, ids: list[str], keep: list[int])
     """The response body (without id/created_at) of a task-space selection."""
     selected = [keep[int(i)] for i in result.selected]
     b = result.bound
-    var = result.predicted_rms_mm**2
-    out: dict[str, Any] = {
-        "selected": [ids[i] for i in selected],
-        "selected_index": selected,
-        "indices": indices_out(result.indices),
-        "bound": {
+    if result.criterion == "I":
+        var = result.predicted_rms_mm**2
+        bound = {
             "logdet_upper": None,
             "d_efficiency": None,
             "method": b.method,
@@ -129,11 +128,26 @@ def task_space_body(result: TaskSpaceSelection, ids: list[str], keep: list[int])
             "gap": finite_or_none(b.relaxed - b.bound),
             "criterion_bound": finite_or_none(b.bound),
             "criterion_efficiency": finite_or_none(min(1.0, b.bound / var)) if var > 0 else None,
-        },
-        "logdet": finite_or_none(result.indices.logdet),
+        }
+    else:  # D on top of the measured poses: logdet and its bound include the prior
+        bound = {
+            "logdet_upper": finite_or_none(result.logdet_upper),
+            "d_efficiency": finite_or_none(result.d_efficiency),
+            "method": b.method,
+            "status": b.status,
+            "gap": finite_or_none(b.bound - b.relaxed),
+            "criterion_bound": None,
+            "criterion_efficiency": None,
+        }
+    out: dict[str, Any] = {
+        "selected": [ids[i] for i in selected],
+        "selected_index": selected,
+        "indices": indices_out(result.indices),
+        "bound": bound,
+        "logdet": finite_or_none(result.logdet),
         "parameters": list(result.parameters),
         "unidentifiable": list(result.unidentifiable),
-        "criterion": "I",
+        "criterion": result.criterion,
         "method": result.method,
         "status": result.status,
         "time_limited": result.status == "time_limit",
@@ -147,7 +161,7 @@ def task_space_body(result: TaskSpaceSelection, ids: list[str], keep: list[int])
         "efficiency": finite_or_none(result.efficiency),
         "prior_rms_mm": finite_or_none(result.prior_rms_mm),
         "count_lower": result.count_lower,
-        "n_work_poses": int(result.work_q_deg.shape[0]),
+        "n_work_poses": None if result.work_q_deg is None else int(result.work_q_deg.shape[0]),
     }
     if result.accuracy is not None:
         a = result.accuracy

@@ -106,7 +106,8 @@ async def create_selection(
         )
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
-    if body.criterion == "I":  # task space (issue 13): app/task_space.py converts
+    if body.criterion == "I" or body.measured is not None or body.work is not None:
+        # task space and next best poses (issue 13): app/task_space.py converts
         args, kwargs, keep = run_args(model, body, ids, q, kinds, required, names, limit)
         with at():
             result_i = await runner.run("selection", select_for_work, *args, **kwargs)

@@ -70,7 +70,11 @@ class SelectionRequest(RobotRef):
         " which is also the default).",
     )
     seed: int | None = Field(None, ge=0, le=2**63 - 1, description="Random seed (reproducible).")
-    work: Work | None = Field(None, description="I: where the robot works (joint values or box).")
+    work: Work | None = Field(
+        None,
+        description="I: where the robot works (joint values or box); D: optional, to report"
+        " predicted_rms_mm there.",
+    )
     target_rms_mm: float | None = Field(
         None,
         gt=0,
@@ -82,7 +86,7 @@ class SelectionRequest(RobotRef):
     measured: list[Pose | PoseId] | None = Field(
         None,
         max_length=100_000,
-        description="I: poses already measured (Pose objects, or ids of candidates): their"
+        description="I or D: poses already measured (Pose objects, or ids of candidates): their"
         " information is the prior; the selection adds the next best poses.",
     )
     accuracy_map: bool = Field(
@@ -99,11 +103,13 @@ class SelectionRequest(RobotRef):
         if self.criterion != "I":
             extra = [
                 name
-                for name in ("work", "target_rms_mm", "measured")
-                if getattr(self, name) is not None
+                for name in ("target_rms_mm", "accuracy_map", "refine")
+                if getattr(self, name) not in (None, False)
             ]
             if extra:
                 raise ValueError(f"'{extra[0]}' goes with criterion 'I'")
+            if self.criterion != "D" and (self.measured is not None or self.work is not None):
+                raise ValueError("'measured' and 'work' go with criterion 'I' or 'D'")
             if self.count is None:
                 raise ValueError("'count' is required (the number of poses to select)")
             return self
@@ -157,7 +163,9 @@ class SelectionResponse(BaseModel):
     n_candidates: int = Field(description="Candidates given.")
     warnings: list[str] = Field(description="Anything the client should know.")
     predicted_rms_mm: float | None = Field(
-        None, description="I: predicted RMS TCP error over the work poses after calibration, mm."
+        None,
+        description="I (and D with 'work'): predicted RMS TCP error over the work poses after"
+        " calibration, mm.",
     )
     predicted_rms_lower_mm: float | None = Field(
         None,

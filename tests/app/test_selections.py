@@ -276,8 +276,35 @@ def test_criterion_i_errors_name_the_field(client: TestClient) -> None:
     assert "work" in d["msg"]
     d = _error(client.post("/v1/selections", json={**base, "target_rms_mm": 0.1}))
     assert "exactly one" in d["msg"]
-    d = _error(client.post("/v1/selections", json={**base, "criterion": "D"}))
-    assert "'work' goes with criterion 'I'" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "criterion": "E"}))
+    assert "'work' go with criterion 'I' or 'D'" in d["msg"]
+    d = _error(client.post("/v1/selections", json={**base, "criterion": "D", "refine": True}))
+    assert "'refine' goes with criterion 'I'" in d["msg"]
     far = {"box": {"min": [5e4, 5e4, 5e4], "max": [5.1e4, 5.1e4, 5.1e4]}, "count": 5}
     d = _error(client.post("/v1/selections", json={**base, "work": far}))
     assert d["loc"] == ["body", "work", "box"]
+
+
+def test_next_best_poses_for_d(client: TestClient) -> None:
+    """D on top of measured poses: logdet includes the prior, its bound is certified."""
+    cands = candidates(client, 100, "position")
+    measured = [f"c{i}" for i in range(12)]
+    body = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "count": 6,
+        "measured": measured,
+        "noise": NOISE,
+        "work": {"q": _work_q()},
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 200, r.text
+    sel = r.json()
+    assert sel["criterion"] == "D" and not set(measured) & set(sel["selected"])
+    model = load_example("seed")
+    q = np.array([c["q"] for c in cands[:12]] + [cands[i]["q"] for i in sel["selected_index"]])
+    E = error_propagation(model, q, "position", sel["parameters"], _noise()).E
+    np.testing.assert_allclose(sel["logdet"], np.linalg.slogdet(E.T @ E)[1], rtol=1e-9)
+    assert sel["logdet"] <= sel["bound"]["logdet_upper"] + 1e-9
+    assert 0 < sel["bound"]["d_efficiency"] <= 1
+    assert sel["predicted_rms_mm"] < sel["prior_rms_mm"]

@@ -88,3 +88,29 @@ def test_errors_name_the_field():
     with pytest.raises(SelectionError) as err:
         select_for_work(MODEL, CAND.q_deg, "position", WorkSpec(), NOISE, count=5)
     assert err.value.field == "work"
+
+
+def test_next_best_poses_for_d_on_top_of_measured_poses():
+    measured = CAND.q_deg[:6]
+    res = select_for_work(
+        MODEL,
+        CAND.q_deg[6:],
+        "position",
+        WorkSpec(q_deg=WORK_Q),
+        NOISE,
+        criterion="D",
+        count=5,
+        measured_q_deg=measured,
+    )
+    X0 = prior_information(MODEL, measured, "position", res.parameters, NOISE)
+    X = X0 + prior_information(
+        MODEL, CAND.q_deg[6:][res.selected], "position", res.parameters, NOISE
+    )
+    assert res.logdet == pytest.approx(np.linalg.slogdet(X)[1], rel=1e-12)
+    assert res.logdet <= res.logdet_upper + 1e-9 and 0 < res.d_efficiency <= 1
+    assert res.predicted_rms_mm < res.prior_rms_mm  # reported over the work poses too
+    assert math.isnan(res.predicted_rms_lower_mm) and res.criterion == "D"
+    without = select_for_work(
+        MODEL, CAND.q_deg, "position", None, None, criterion="D", count=8, measured_q_deg=measured
+    )
+    assert math.isnan(without.predicted_rms_mm) and without.work_q_deg is None
