@@ -12,14 +12,33 @@ from typing import Any
 import numpy as np
 
 from app.convert import check_joint_counts, core_noise, finite_or_none, floats, indices_out
-from app.errors import InputError
+from app.errors import InputError, NotFoundError
+from app.runner import in_thread
 from app.schemas.selections import SelectionRequest
 from core.robot import RobotModel
 from core.task_space_selection import TaskSpaceSelection, WorkSpec
 
 
+async def calibration_poses(body: SelectionRequest, store: Any) -> list[tuple[list[float], str]]:
+    """``(q, measure)`` of the measurements of ``body.calibration_id`` (404 when unknown)."""
+    if body.calibration_id is None:
+        return []
+    request = await in_thread(store.get_request, "calibration", body.calibration_id)
+    if request is None:
+        raise NotFoundError(f"no stored calibration with id {body.calibration_id!r}")
+    return [
+        ([float(v) for v in m["q"]], str(m.get("measure", "position")))
+        for m in request.get("measurements", [])
+    ]
+
+
 def measured_arrays(
-    model: RobotModel, body: SelectionRequest, ids: list[str], q: np.ndarray, kinds: np.ndarray
+    model: RobotModel,
+    body: SelectionRequest,
+    ids: list[str],
+    q: np.ndarray,
+    kinds: np.ndarray,
+    calibrated: list[tuple[list[float], str]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """``(q (K, n), kinds (K,), candidate positions measured)`` of ``body.measured``.
 
@@ -46,6 +65,10 @@ def measured_arrays(
         else:
             rows_q.append(np.asarray(item.q, dtype=float))
             rows_k.append(item.measure)
+    if calibrated:
+        check_joint_counts(model, [c[0] for c in calibrated], ("body", "calibration_id"), "q")
+        rows_q.extend(np.asarray(c[0], dtype=float) for c in calibrated)
+        rows_k.extend(c[1] for c in calibrated)
     n = model.n_joints
     mq = np.array(rows_q, dtype=float).reshape(len(rows_q), n)
     return mq, np.array(rows_k, dtype="<U8"), used
@@ -74,6 +97,7 @@ def run_args(
     required: list[int],
     names: list[str] | None,
     time_limit_s: float,
+    calibrated: list[tuple[list[float], str]] | None = None,
 ) -> tuple[tuple[Any, ...], dict[str, Any], list[int]]:
     """Arguments of :func:`select_for_work`, and the candidate positions it chooses from
     (the candidates not already measured)."""
@@ -83,7 +107,7 @@ def run_args(
             "criterion 'I' predicts the TCP error in mm and needs 'noise' (position_mm,"
             " orientation_deg)",
         )
-    mq, mk, used = measured_arrays(model, body, ids, q, kinds)
+    mq, mk, used = measured_arrays(model, body, ids, q, kinds, calibrated)
     for k, i in enumerate(required):
         if i in used:
             raise InputError(

@@ -23,7 +23,7 @@ from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
-from app.task_space import run_args, task_space_body
+from app.task_space import calibration_poses, run_args, task_space_body
 from core.selection import select_poses
 from core.task_space_selection import select_for_work
 
@@ -106,9 +106,13 @@ async def create_selection(
         )
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
-    if body.criterion == "I" or body.measured is not None or body.work is not None:
+    prior_forms = (body.measured, body.work, body.calibration_id)
+    if body.criterion == "I" or any(v is not None for v in prior_forms):
         # task space and next best poses (issue 13): app/task_space.py converts
-        args, kwargs, keep = run_args(model, body, ids, q, kinds, required, names, limit)
+        calibrated = await calibration_poses(body, store)
+        args, kwargs, keep = run_args(
+            model, body, ids, q, kinds, required, names, limit, calibrated
+        )
         with at():
             result_i = await runner.run("selection", select_for_work, *args, **kwargs)
         body_out = task_space_body(result_i, ids, keep)

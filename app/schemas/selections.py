@@ -9,6 +9,7 @@ from pydantic import BaseModel, Field, model_validator
 from app.schemas.common import (
     EXAMPLE_Q,
     Criterion,
+    Identifier,
     Indices,
     Noise,
     Parameters,
@@ -89,6 +90,11 @@ class SelectionRequest(RobotRef):
         description="I or D: poses already measured (Pose objects, or ids of candidates): their"
         " information is the prior; the selection adds the next best poses.",
     )
+    calibration_id: Identifier | None = Field(
+        None,
+        description="I or D: the measurements of a stored calibration as poses already measured"
+        " (with 'measured', both count).",
+    )
     accuracy_map: bool = Field(
         False, description="I: also answer the predicted TCP σ at every work pose."
     )
@@ -108,8 +114,11 @@ class SelectionRequest(RobotRef):
             ]
             if extra:
                 raise ValueError(f"'{extra[0]}' goes with criterion 'I'")
-            if self.criterion != "D" and (self.measured is not None or self.work is not None):
-                raise ValueError("'measured' and 'work' go with criterion 'I' or 'D'")
+            given = [self.measured, self.work, self.calibration_id]
+            if self.criterion != "D" and any(v is not None for v in given):
+                raise ValueError(
+                    "'measured', 'calibration_id' and 'work' go with criterion 'I' or 'D'"
+                )
             if self.count is None:
                 raise ValueError("'count' is required (the number of poses to select)")
             return self

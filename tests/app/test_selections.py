@@ -278,6 +278,8 @@ def test_criterion_i_errors_name_the_field(client: TestClient) -> None:
     assert "exactly one" in d["msg"]
     d = _error(client.post("/v1/selections", json={**base, "criterion": "E"}))
     assert "'work' go with criterion 'I' or 'D'" in d["msg"]
+    r = client.post("/v1/selections", json={**base, "calibration_id": "nosuchcalibration"})
+    assert r.status_code == 404 and "nosuchcalibration" in r.json()["detail"]
     d = _error(client.post("/v1/selections", json={**base, "criterion": "D", "refine": True}))
     assert "'refine' goes with criterion 'I'" in d["msg"]
     far = {"box": {"min": [5e4, 5e4, 5e4], "max": [5.1e4, 5.1e4, 5.1e4]}, "count": 5}
@@ -308,3 +310,30 @@ def test_next_best_poses_for_d(client: TestClient) -> None:
     assert sel["logdet"] <= sel["bound"]["logdet_upper"] + 1e-9
     assert 0 < sel["bound"]["d_efficiency"] <= 1
     assert sel["predicted_rms_mm"] < sel["prior_rms_mm"]
+
+
+def test_a_stored_calibration_is_the_prior(client: TestClient) -> None:
+    """The cell's loop: measure a few, calibrate, ask where to measure next."""
+    from .helpers import jig_measurements
+
+    poses = candidates(client, 14, "position", seed=5)
+    cal = client.post(
+        "/v1/calibrations",
+        json={"robot_id": "seed", "measurements": jig_measurements(poses, 0.01, seed=1)},
+    )
+    assert cal.status_code == 200, cal.text
+    cands = candidates(client, 100, "position", seed=9)
+    base = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "criterion": "I",
+        "count": 6,
+        "work": {"q": _work_q()},
+        "noise": NOISE,
+    }
+    by_id = client.post("/v1/selections", json={**base, "calibration_id": cal.json()["id"]})
+    assert by_id.status_code == 200, by_id.text
+    inline = [{"q": p["q"], "measure": p["measure"]} for p in poses]
+    by_poses = client.post("/v1/selections", json={**base, "measured": inline})
+    assert by_id.json()["prior_rms_mm"] == pytest.approx(by_poses.json()["prior_rms_mm"])
+    assert by_id.json()["selected"] == by_poses.json()["selected"]
