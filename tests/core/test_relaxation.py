@@ -72,14 +72,14 @@ def test_bounds_hold_against_exhaustive_search(seed, r, count, n_req):
             assert res.criterion_bound >= opt_lam * (1 - 1e-9)
         if criterion == "A":
             assert res.criterion_bound <= opt_tr * (1 + 1e-9)
-    fo = relaxation(U, count, np.array(required), "D", "frank_wolfe")
+    fo = relaxation(U, count, np.array(required), "D", "first_order")
     assert fo.logdet_upper >= opt_ld - 1e-9
 
 
 def test_first_order_and_conic_agree_and_bound_the_relaxed_optimum():
     U = _blocks(1, n=80, r=3, L=6)
     con = relaxation(U, 12, np.array([0, 1]), "D", "conic")
-    fo = relaxation(U, 12, np.array([0, 1]), "D", "frank_wolfe")
+    fo = relaxation(U, 12, np.array([0, 1]), "D", "first_order")
     assert con.status == "converged" and fo.status == "converged"
     # each bound is ≥ the other's relaxed value (both bound the relaxation's optimum)
     assert fo.logdet_upper >= con.relaxed_logdet - 1e-6
@@ -142,15 +142,15 @@ def test_solver_adapter_rejects_unknown_options_and_maps_failures():
         solve_conic(cp.Problem(cp.Minimize(x), [x >= 1]), options={"max_iters": 5})
     with pytest.raises(RelaxationError, match="infeasible"):
         solve_conic(cp.Problem(cp.Minimize(x), [x >= 1, x <= 0]))
-    status, warnings = solve_conic(cp.Problem(cp.Minimize(x), [x >= 1]))
-    assert status == "converged" and warnings == ()
+    solve = solve_conic(cp.Problem(cp.Minimize(x), [x >= 1]))
+    assert solve.status == "converged" and solve.warnings == ()
 
 
 def test_singular_candidates_raise_a_relaxation_error():
     U = np.zeros((6, 1, 3))
     U[:, 0, 0] = 1.0
     with pytest.raises(RelaxationError, match="identify"):
-        relaxation(U, 3, np.zeros(0, int), "D", "frank_wolfe")
+        relaxation(U, 3, np.zeros(0, int), "D", "first_order")
 
 
 def test_round_largest_keeps_required_first():

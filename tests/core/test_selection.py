@@ -22,12 +22,12 @@ from core.selection import (
     _logdet_sym,
     _Outs,
     _pair_gains_d,
-    _problem,
     _stable_top,
-    _work_blocks,
     gram,
     logdet_batch,
+    pose_blocks,
     select_poses,
+    work_blocks,
 )
 
 MODEL = load_example("seed")
@@ -120,8 +120,8 @@ def test_tiny_cases_e_and_a_criteria(criterion):
 
 def test_greedy_matches_naive_greedy():
     c = generate_candidates(MODEL, 120, "position", seed=3)
-    prob = _problem(MODEL, c.q_deg, c.kinds, None, None)
-    U, _ = _work_blocks(prob.U, 20, "D")
+    prob = pose_blocks(MODEL, c.q_deg, c.kinds, None, None)
+    U, _ = work_blocks(prob.U, 20, "D")
     delta = 1e-7
     chosen: list[int] = []
     for _ in range(20):
@@ -305,7 +305,7 @@ def test_component_major_logdet_and_cholesky_match_slogdet():
 @pytest.mark.parametrize("r,q_min", [(1, None), (3, None), (6, None), (3, 2.0)])
 def test_d_state_updates_and_pair_gains_match_direct_determinants(r, q_min, monkeypatch):
     if q_min is not None:  # every Q_j "unsafe": the untransformed fallback of _Outs
-        monkeypatch.setattr("core.selection._Q_MIN", q_min)
+        monkeypatch.setattr("core.selection.d_kernels._Q_MIN", q_min)
     rng = np.random.default_rng(r)
     U = rng.standard_normal((60, r, 7)) / math.sqrt(6)
     Ut = np.ascontiguousarray(U.transpose(2, 1, 0))

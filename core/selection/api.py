@@ -1,0 +1,394 @@
+"""Selection over arbitrary information blocks: :func:`select_blocks` and its result.
+
+A candidate i with r_i measured rows contributes ``A_i = U_iᵀU_i`` with ``U_i`` its r_i × L rows
+(zero-padded to r = max r_i); a selection S has ``X_S = Σ_{i∈S} A_i``. Criteria (larger is
+better): ``D``: ``ln det X_S``; ``E``: ``λ_min(X_S)``; ``A``: ``−tr(X_S⁻¹)``. Methods:
+
+* ``greedy``; ``exchange`` (greedy, then Fedorov exchange) — :mod:`core.selection.search`;
+* ``relaxation``: the convex relaxation's certified bound, its largest z rounded and polished;
+* ``auto``: greedy → exchange, the relaxation bound, a relaxation-guided start, and
+  :data:`~core.selection.search.DEFAULT_RESTARTS` seeded restarts on a pool, then a final
+  exchange over all candidates.
+
+D works in whitened coordinates ``A_i → C⁻¹A_iC⁻ᵀ`` with ``CCᵀ = (M/N) Σ_all A_i`` (columns
+equilibrated first; logdet shifts by ``2 ln det C``), E and A in the caller's units times one
+scalar. The search is the same for the same input and seed: the clock only stops it at
+``time_limit_s`` (then ``status="time_limit"``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.errors import SelectionError
+from core.observability import Indices, observability_indices
+from core.relaxation import RelaxationError, RelaxationResult, round_largest, whiten
+from core.selection.bounds import Bound, relax_for_selection, to_bound
+from core.selection.budget import Clock
+from core.selection.criteria import CRITERION_CLASSES, REGULARIZATION, _Criterion
+from core.selection.linalg import gram
+from core.selection.search import (
+    DEFAULT_RESTARTS,
+    DEFAULT_RESTARTS_EA,
+    exchange,
+    greedy,
+    perturbation_restarts,
+    restart_pool,
+)
+from core.vocabulary import CRITERIA, METHODS, Criterion, Method, Outcome, Status
+
+#: Default seed of the restarts' random draws: the same request gives the same answer.
+DEFAULT_SEED = 0
+
+
+@dataclass(frozen=True, kw_only=True)
+class SelectionResult(Outcome):
+    """A selection of candidates and how it was reached.
+
+    Attributes
+    ----------
+    selected : int array (count,), indices into the candidates: the required ones first (in
+        the order given), then the others.
+    parameters : names of the columns of the blocks (identified parameters for poses).
+    unidentifiable : parameters the candidates cannot identify (left out; poses only).
+    criterion : ``"D"``, ``"E"`` or ``"A"``.
+    method : the method run (``"auto"``, ``"greedy"``, ``"exchange"``, ``"relaxation"``).
+    logdet : ln det(E_SᵀE_S) of the selection (−inf if singular).
+    indices : O1–O5 and logdet of the selection (whitened E if ``noise`` was given).
+    bound : the relaxation's certified bound, or None when not computed.
+    greedy_logdet : logdet after the greedy phase (D; NaN otherwise).
+    restarts : perturbation restarts run (auto).
+    criterion_value : the criterion of the selection in the caller's units: logdet (D),
+        λ_min(E_SᵀE_S) (E) or tr((E_SᵀE_S)⁻¹) (A, smaller is better).
+    status, message, iterations (accepted exchange swaps), elapsed_s, warnings :
+        :class:`core.vocabulary.Outcome`; ``status`` is ``"converged"``, ``"time_limit"`` (the
+        best selection so far) or ``"iteration_limit"`` (an exchange hit its swap cap).
+    """
+
+    selected: np.ndarray
+    parameters: tuple[str, ...]
+    unidentifiable: tuple[str, ...]
+    criterion: Criterion
+    method: Method
+    logdet: float
+    indices: Indices
+    bound: Bound | None
+    greedy_logdet: float = -math.inf
+    restarts: int = 0
+    criterion_value: float = math.nan
+
+    @property
+    def time_limited(self) -> bool:
+        """True when the time limit stopped a phase early (``status == "time_limit"``)."""
+        return self.status == "time_limit"
+
+
+def check_blocks(U: object) -> np.ndarray:
+    """Blocks as float64 (N, r, L), finite, N, r, L ≥ 1 (``SelectionError(field="U")``)."""
+    try:
+        arr = np.asarray(U, dtype=float)
+    except (TypeError, ValueError):
+        raise SelectionError("expected numbers, shape (N, rows, L)", field="U") from None
+    if arr.ndim != 3 or min(arr.shape) < 1:
+        raise SelectionError(
+            f"expected a non-empty array of shape (N, rows, L), got shape {arr.shape}", field="U"
+        )
+    if not np.all(np.isfinite(arr)):
+        i = int(np.argwhere(~np.isfinite(arr))[0][0])
+        raise SelectionError(f"candidate {i} has a NaN or infinite entry", field="U")
+    return arr
+
+
+def check_time_limit(time_limit_s: float | None) -> float | None:
+    if time_limit_s is None:
+        return None
+    try:
+        value = float(time_limit_s)
+    except (TypeError, ValueError):
+        raise SelectionError(
+            "expected a positive number of seconds", field="time_limit_s"
+        ) from None
+    if not math.isfinite(value) or value <= 0:
+        raise SelectionError(
+            f"expected a positive number of seconds, got {value}", field="time_limit_s"
+        )
+    return value
+
+
+def check_count(count: object, n: int, n_required: int) -> int:
+    if isinstance(count, bool) or not isinstance(count, int | np.integer):
+        raise SelectionError(f"expected a positive integer, got {count!r}", field="count")
+    count = int(count)
+    if count < 1:
+        raise SelectionError(f"expected a positive integer, got {count}", field="count")
+    if count > n:
+        raise SelectionError(
+            f"{count} poses requested but only {n} candidates given", field="count"
+        )
+    if count < n_required:
+        raise SelectionError(
+            f"{count} is smaller than the {n_required} required poses; raise count "
+            "or remove some from required",
+            field="count",
+        )
+    return count
+
+
+def check_required(required: Sequence[int], n: int) -> np.ndarray:
+    try:
+        req = np.asarray(list(required))
+    except TypeError:
+        raise SelectionError("expected a list of candidate indices", field="required") from None
+    if req.size == 0:
+        return np.zeros(0, dtype=int)
+    if req.ndim != 1 or not (
+        np.issubdtype(req.dtype, np.integer)
+        or (np.issubdtype(req.dtype, np.floating) and np.all(req == np.round(req)))
+    ):
+        raise SelectionError("expected a list of integer candidate indices", field="required")
+    req = req.astype(int)
+    bad = np.flatnonzero((req < 0) | (req >= n))
+    if bad.size:
+        raise SelectionError(
+            f"index {req[bad[0]]} is not a candidate (0..{n - 1})", field=f"required[{bad[0]}]"
+        )
+    uniq, first = np.unique(req, return_index=True)
+    if uniq.size != req.size:
+        dup = sorted(set(range(req.size)) - set(first.tolist()))[0]
+        raise SelectionError(f"candidate {req[dup]} is listed twice", field=f"required[{dup}]")
+    return req
+
+
+def work_blocks(U: np.ndarray, count: int, criterion: str) -> tuple[np.ndarray, float]:
+    """Blocks in work coordinates, and the logdet shift: logdet = logdet_work + shift.
+
+    D: equilibrated and whitened (:func:`core.relaxation.whiten`), ``(M/N) Σ A_i = I``; E/A: one
+    scalar scale (the criteria depend on units, a common scale does not change their ranking).
+    Raises ``SelectionError(field="U")`` when ``Σ A_i`` is singular (dependent columns).
+    """
+    n, _, L = U.shape
+    if criterion == "D":
+        try:
+            return whiten(U, count)
+        except RelaxationError:
+            raise SelectionError(
+                "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select "
+                "on a base regressor (identifiable columns only)",
+                field="U",
+            ) from None
+    total = gram(U, np.arange(n)) * (count / n)
+    if np.linalg.eigvalsh(total)[0] <= 0:
+        raise SelectionError(
+            "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select on a "
+            "base regressor (identifiable columns only)",
+            field="U",
+        )
+    s = L / float(np.trace(total))
+    return U * math.sqrt(s), -L * math.log(s)
+
+
+def _criterion_value(criterion: str, indices: Indices) -> float:
+    if criterion == "D":
+        return indices.logdet
+    s = indices.singular_values
+    if criterion == "E":
+        return float(s[-1] ** 2)
+    return float(np.sum(1.0 / s**2)) if s[-1] > 0 else math.inf
+
+
+def select_blocks(
+    U: np.ndarray,
+    count: int,
+    *,
+    criterion: str = "D",
+    method: str = "auto",
+    required: Sequence[int] = (),
+    time_limit_s: float | None = None,
+    seed: int = DEFAULT_SEED,
+    restarts: int | None = None,
+    bound: bool | None = None,
+    names: Sequence[str] | None = None,
+) -> SelectionResult:
+    """Choose ``count`` of N candidates, given as information blocks, maximizing the criterion.
+
+    Parameters
+    ----------
+    U : array, shape (N, rows, L): candidate i's rows of the regressor (any units; zero rows pad
+        candidates with fewer rows). ``Σ_i U_iᵀU_i`` must be nonsingular (a base regressor).
+    count : M, candidates to select (required ones included).
+    criterion : ``"D"`` (max ln det), ``"E"`` (max λ_min) or ``"A"`` (min tr X⁻¹).
+    method : ``"auto"``, ``"greedy"``, ``"exchange"`` or ``"relaxation"`` (module docstring).
+    required : candidate indices that must be in the selection.
+    time_limit_s : wall-clock safety cap; on it the best selection so far is returned with
+        ``status="time_limit"`` (set-up and the first M picks are always completed).
+    seed : seed of the restarts' random draws (default :data:`DEFAULT_SEED`; same seed, same
+        result).
+    restarts : perturbation restarts of ``auto`` (default 48 for D, 6 for E/A).
+    bound : compute the relaxation's certificate. Default (None): for ``auto`` and
+        ``relaxation`` (where it also guides the search); ``greedy``/``exchange`` compute it only
+        when True (it costs about as much as the search at N = 10,000), after the search, so
+        the selection is the same either way.
+    names : the L column names reported as ``parameters`` (default ``"u0"``, ``"u1"``, …).
+
+    Returns
+    -------
+    SelectionResult (``bound.logdet_upper`` ≥ ln det X_S of every selection of ``count``).
+
+    Raises
+    ------
+    SelectionError
+        malformed U, count out of range, bad ``required``, too few rows for L columns, dependent
+        columns, unknown criterion/method, bad time limit or restarts (``field=`` names it).
+    """
+    clock = Clock(check_time_limit(time_limit_s))
+    U = check_blocks(U)
+    if criterion not in CRITERIA:
+        raise SelectionError(
+            f"expected one of {list(CRITERIA)}, got {criterion!r}", field="criterion"
+        )
+    if method not in METHODS:
+        raise SelectionError(f"expected one of {list(METHODS)}, got {method!r}", field="method")
+    if restarts is None:
+        restarts = DEFAULT_RESTARTS if criterion == "D" else DEFAULT_RESTARTS_EA
+    elif isinstance(restarts, bool) or not isinstance(restarts, int) or restarts < 0:
+        raise SelectionError(f"expected a non-negative integer, got {restarts!r}", field="restarts")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise SelectionError(f"expected a non-negative integer, got {seed!r}", field="seed")
+    N, _, L = U.shape
+    if names is None:
+        names = tuple(f"u{k}" for k in range(L))
+    elif len(names) != L:
+        raise SelectionError(f"expected {L} column names, got {len(names)}", field="names")
+    req = check_required(required, N)
+    count = check_count(count, N, req.size)
+    rows = np.count_nonzero(np.any(U != 0.0, axis=2), axis=1)  # measured rows per candidate
+    free_rows = np.sort(np.delete(rows, req))[::-1][: count - req.size]
+    max_rows = int(rows[req].sum() + free_rows.sum())
+    if max_rows < L:
+        raise SelectionError(
+            f"{count} poses give at most {max_rows} measured rows, fewer than the {L} "
+            "identifiable parameters; raise count, measure more per pose, or pass fewer "
+            "parameters",
+            field="count",
+        )
+    want_bound = method in ("auto", "relaxation") if bound is None else bool(bound)
+    rng = np.random.default_rng(int(seed))
+    Uw, shift = work_blocks(U, count, criterion)
+    crit = CRITERION_CLASSES[criterion](Uw, REGULARIZATION)
+    warnings: list[str] = []
+    search = _Search(crit, count, req, clock)
+    bound_w: RelaxationResult | None = None
+    greedy_value = -math.inf
+    if method == "relaxation":
+        bound_w = relax_for_selection(crit, count, req, clock, None, warnings)
+        start = round_largest(bound_w.z, count, req) if bound_w is not None else None
+        sel = search.exchange(start if start is not None else search.greedy())
+    else:
+        sel = search.greedy()
+        greedy_value = crit.value(crit.base(sel))
+        if method != "greedy":
+            sel = search.exchange(sel)
+        if method == "auto":
+            if not clock.over():
+                bound_w = relax_for_selection(crit, count, req, clock, sel, warnings)
+            sel = search.auto(sel, bound_w, restarts, rng)
+        elif want_bound and not clock.over():
+            bound_w = relax_for_selection(crit, count, req, clock, sel, warnings)
+    req_set = set(req.tolist())
+    sel = np.concatenate([req, np.array([i for i in sel if i not in req_set], dtype=int)])
+    indices = observability_indices(U[sel].reshape(-1, L), count)
+    result_bound = None
+    if bound_w is not None and want_bound:
+        result_bound = to_bound(bound_w, shift, indices.logdet, L, criterion, U, sel)
+    if not math.isfinite(indices.logdet):
+        warnings.append(
+            "the selected poses do not identify every parameter (EᵀE singular); the candidates "
+            "may be too few or too alike for this count"
+        )
+    status: Status = "time_limit" if clock.hit else search.status
+    return SelectionResult(
+        selected=sel,
+        parameters=tuple(names),
+        unidentifiable=(),
+        criterion=criterion,  # type: ignore[arg-type]
+        method=method,  # type: ignore[arg-type]
+        logdet=indices.logdet,
+        indices=indices,
+        bound=result_bound,
+        greedy_logdet=(
+            float(greedy_value + shift) if criterion == "D" and method != "relaxation" else math.nan
+        ),
+        restarts=search.restarts,
+        criterion_value=_criterion_value(criterion, indices),
+        status=status,
+        message=_MESSAGES[status].format(count=count, n=N, swaps=search.swaps),
+        iterations=search.swaps,
+        elapsed_s=clock.elapsed(),
+        warnings=tuple(warnings),
+    )
+
+
+_MESSAGES: dict[str, str] = {
+    "converged": "selected {count} of {n} candidates; no exchange improves it ({swaps} swaps)",
+    "time_limit": (
+        "stopped at time_limit_s: the best selection found so far ({swaps} swaps); a longer "
+        "time limit may find a better one"
+    ),
+    "iteration_limit": "an exchange run stopped at its swap cap ({swaps} swaps)",
+}
+
+
+class _Search:
+    """The phases of one selection on a criterion, counting swaps and restarts."""
+
+    def __init__(self, crit: _Criterion, count: int, req: np.ndarray, clock: Clock) -> None:
+        self.crit, self.count, self.req, self.clock = crit, count, req, clock
+        self.swaps = self.restarts = 0
+        self.status: Status = "converged"
+
+    def greedy(self) -> np.ndarray:
+        return greedy(self.crit, self.count, self.req, self.clock)
+
+    def exchange(self, sel: np.ndarray) -> np.ndarray:
+        out = exchange(self.crit, sel, self.req.size, self.clock)
+        self.swaps += out.swaps
+        if out.status != "converged" and self.status == "converged":
+            self.status = out.status
+        return out.selected
+
+    def auto(
+        self,
+        sel: np.ndarray,
+        bound_w: RelaxationResult | None,
+        restarts: int,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """Relaxation-guided start, restarts on a pool, a final exchange over all candidates."""
+        crit, count, req, clock = self.crit, self.count, self.req, self.clock
+        N = crit.U.shape[0]
+        if bound_w is not None and not clock.over():
+            start = round_largest(bound_w.z, count, req)
+            if set(start.tolist()) != set(sel.tolist()):
+                guided = exchange(crit, start, req.size, clock)
+                self.swaps += guided.swaps
+                if guided.value > crit.value(crit.base(sel)) + crit.tolerance(guided.value):
+                    sel = guided.selected
+        z = None if bound_w is None else bound_w.z
+        pool = restart_pool(crit, sel, z, count)
+        sub = CRITERION_CLASSES[crit.name](crit.U[pool], crit.delta)
+        where = np.full(N, -1)
+        where[pool] = np.arange(pool.size)
+        sel_sub, k, s = perturbation_restarts(
+            sub, where[sel], req.size, count, restarts, clock, rng, None if z is None else z[pool]
+        )
+        self.restarts += k
+        self.swaps += s
+        if pool.size < N and not clock.over():  # polish over all candidates
+            final = exchange(crit, pool[sel_sub], req.size, clock)
+            self.swaps += final.swaps
+            return final.selected
+        return pool[sel_sub]

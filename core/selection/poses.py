@@ -1,0 +1,166 @@
+"""Pose selection for a robot: its error-propagation blocks, then :func:`select_blocks` (issue 3).
+
+Every candidate pose i with r_i measured rows (6, 3 or 1 by kind) contributes the rows of E
+(identified columns, whitened by noise when given) as the block ``U_i``. The identifiable
+parameters are computed over all candidates first (:func:`core.identifiability.identify`); the
+blocks are built and whitened once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.candidates import expand_kinds
+from core.errors import SelectionError
+from core.identifiability import identify
+from core.jacobian import error_propagation
+from core.measurements import Noise, rows_per_pose
+from core.robot import RobotModel
+from core.selection.api import DEFAULT_SEED, SelectionResult, select_blocks
+
+
+@dataclass(frozen=True)
+class PoseBlocks:
+    """The blocks of a set of candidate poses (caller's units, whitened by noise when given).
+
+    U : (N, r, L), r = max rows per pose, zero rows padding poses that measure fewer.
+    parameters : the identified parameter names (the L columns), in column order.
+    unidentifiable : parameters the candidates cannot identify (left out).
+    kinds : (N,) measurement kind per pose.
+    """
+
+    U: np.ndarray
+    parameters: tuple[str, ...]
+    unidentifiable: tuple[str, ...]
+    kinds: np.ndarray
+
+
+def pose_blocks(
+    model: RobotModel,
+    q_deg: np.ndarray,
+    kinds: str | Sequence[str] = "position",
+    parameters: Sequence[str] | None = None,
+    noise: Noise | None = None,
+) -> PoseBlocks:
+    """Validate the candidates once, build E, identify its columns and pack them as blocks.
+
+    Raises
+    ------
+    SelectionError : kinds of the wrong length, no or repeated parameters, parameters not
+        identifiable from the candidates (``field=`` names it).
+    core.errors.ModelError : malformed joint readings or unknown parameter names.
+    """
+    q = model.check_q(q_deg, where="candidates")
+    n = q.shape[0]
+    if isinstance(kinds, str):
+        kinds_arr = expand_kinds(kinds, n)
+    else:
+        kinds_list = list(kinds)
+        if len(kinds_list) != n:
+            raise SelectionError(
+                f"expected one measurement kind per candidate ({n}), got {len(kinds_list)}",
+                field="kinds",
+            )
+        kinds_arr = expand_kinds(kinds_list, n, where="kinds")
+    names = (
+        list(model.parameter_names())
+        if parameters is None
+        else model.check_parameter_names(parameters)
+    )
+    if not names:
+        raise SelectionError("expected at least one parameter name", field="parameters")
+    if len(set(names)) != len(names):
+        raise SelectionError("a parameter is listed twice", field="parameters")
+    ep = error_propagation(model, q, kinds_arr, names, noise)
+    idf = identify(ep.E, names)
+    if parameters is not None and idf.dependent:
+        details = "; ".join(
+            f"{d.name} (= combination of {', '.join(d.combination)})"
+            if d.combination
+            else f"{d.name} (no effect on these measurements)"
+            for d in idf.dependent
+        )
+        raise SelectionError(
+            f"not identifiable from the candidates: {details}; remove them from "
+            "parameters or measure more rows per pose",
+            field="parameters",
+        )
+    if idf.rank == 0:
+        raise SelectionError("no parameter is identifiable from the candidates", field="parameters")
+    cols = [names.index(p) for p in idf.identifiable]
+    E = ep.E[:, cols]
+    rows = rows_per_pose(kinds_arr)
+    starts = np.cumsum(rows) - rows
+    offset = np.arange(E.shape[0]) - starts[ep.row_pose]
+    U = np.zeros((n, int(rows.max()), len(cols)))
+    U[ep.row_pose, offset] = E
+    return PoseBlocks(
+        U=U,
+        parameters=tuple(idf.identifiable),
+        unidentifiable=tuple(idf.unidentifiable),
+        kinds=kinds_arr,
+    )
+
+
+def select_poses(
+    model: RobotModel,
+    q_deg: np.ndarray,
+    kinds: str | Sequence[str] = "position",
+    count: int = 30,
+    criterion: str = "D",
+    method: str = "auto",
+    required: Sequence[int] = (),
+    parameters: Sequence[str] | None = None,
+    noise: Noise | None = None,
+    time_limit_s: float | None = None,
+    seed: int | None = DEFAULT_SEED,
+    restarts: int | None = None,
+    bound: bool | None = None,
+) -> SelectionResult:
+    """Choose ``count`` of the candidate poses that maximize the observability criterion.
+
+    :func:`pose_blocks`, then :func:`core.selection.select_blocks` on them (see there for
+    ``criterion``, ``method``, ``required``, ``time_limit_s``, ``seed``, ``restarts``,
+    ``bound``).
+
+    Parameters
+    ----------
+    model : the robot (nominal model; E is linearized at it).
+    q_deg : array, shape (N, n), candidate joint readings in degrees.
+    kinds : measurement kind per candidate: one kind for all, a cycle such as ``"xyz"``, or a
+        sequence of N kinds (CONVENTIONS.md: pose 6 rows, position 3, x/y/z 1).
+    count : M, poses to select (required ones included).
+    parameters : names to identify (default: every geometric parameter the candidates identify).
+    noise : row noise; when given, E is whitened and the indices are dimensionless.
+    seed : None means the default seed :data:`~core.selection.api.DEFAULT_SEED`.
+
+    Returns
+    -------
+    SelectionResult with ``parameters`` the identified names and ``unidentifiable`` the rest.
+
+    Raises
+    ------
+    SelectionError
+        count out of range, bad ``required``, ``parameters`` not identifiable from the candidates,
+        or ``count`` too small to identify the parameters at all (``field=`` names it).
+    core.errors.ModelError
+        malformed joint readings or unknown parameter names.
+    """
+    blocks = pose_blocks(model, q_deg, kinds, parameters, noise)
+    result = select_blocks(
+        blocks.U,
+        count,
+        criterion=criterion,
+        method=method,
+        required=required,
+        time_limit_s=time_limit_s,
+        seed=DEFAULT_SEED if seed is None else seed,
+        restarts=restarts,
+        bound=bound,
+        names=blocks.parameters,
+    )
+    return dataclasses.replace(result, unidentifiable=blocks.unidentifiable)
