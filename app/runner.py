@@ -87,7 +87,15 @@ class EngineRunner:
                 self._pool.submit(warm_up)
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        # Each worker process sets the engine's BLAS thread policy once, at start.
+        from core.blas import ENGINE_BLAS_THREADS, limit_blas_threads
+
+        return ProcessPoolExecutor(
+            self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=limit_blas_threads,
+            initargs=(ENGINE_BLAS_THREADS,),
+        )
 
     def close(self) -> None:
         """Stop the worker processes (queued work is cancelled, running work finishes)."""

@@ -12,7 +12,8 @@ first-order relaxation, :mod:`core.relaxation`) and seconds (wall clock of ``sel
 including the set-up of E and the identifiability; greedy and exchange: the median of
 ``--repeat`` runs), then the median and best of
 ``--draws`` random subsets of M candidates. BLAS runs single-threaded unless ``--threads`` is
-given: on 2 shared cores the multi-threaded BLAS was 2–4× slower for these small products.
+given (:func:`core.blas.limit_blas_threads`, the service workers' policy): on 2 shared cores
+the multi-threaded BLAS was 2–4× slower for these small products.
 """
 
 from __future__ import annotations
@@ -36,28 +37,23 @@ _ARGS.add_argument("--threads", type=int, default=1, help="BLAS threads")
 _ARGS.add_argument("--criteria", action="store_true", help="also run E and A at N = 1,000")
 _ARGS.add_argument("--repeat", type=int, default=3, help="runs of greedy/exchange (median s)")
 ARGS = _ARGS.parse_args()
-for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(var, str(ARGS.threads))
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from core.blas import limit_blas_threads  # noqa: E402
+
+limit_blas_threads(ARGS.threads)  # the process's BLAS policy, as the service's workers set it
 
 import numpy as np  # noqa: E402
 
 from core.candidates import generate_candidates  # noqa: E402
-from core.jacobian import error_propagation  # noqa: E402
-from core.measurements import rows_per_pose  # noqa: E402
 from core.observability import d_efficiency  # noqa: E402
 from core.robot import load_example  # noqa: E402
-from core.selection import select_poses  # noqa: E402
+from core.selection import pose_blocks, select_poses  # noqa: E402
 
 
 def blocks(model, q, kinds, parameters) -> np.ndarray:
     """Per-candidate rows U (N, r, L) of E (zero-padded), as core.selection builds them."""
-    ep = error_propagation(model, q, kinds, list(parameters))
-    rows = rows_per_pose(ep.kinds)
-    starts = np.cumsum(rows) - rows
-    U = np.zeros((len(q), int(rows.max()), len(parameters)))
-    U[ep.row_pose, np.arange(ep.E.shape[0]) - starts[ep.row_pose]] = ep.E
-    return U
+    return pose_blocks(model, q, kinds, list(parameters)).U
 
 
 def random_logdets(U: np.ndarray, count: int, draws: int, rng: np.random.Generator) -> np.ndarray:

@@ -8,22 +8,14 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 
 from app.body import offloaded_body
-from app.convert import (
-    check_count,
-    core_noise,
-    finite_or_none,
-    indices_out,
-    parameter_names,
-    pose_arrays,
-)
+from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
-from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
-from core.selection import select_poses
+from core.selection import DEFAULT_SEED, select_poses
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
 
@@ -41,44 +33,6 @@ def required_indices(ids: list[str], required: list[str]) -> list[int]:
             raise InputError(("body", "required", k), f"candidate {pose_id!r} is required twice")
         out.append(position[pose_id])
     return out
-
-
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
-def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
-    """The response body (without id/created_at) of a core ``SelectionResult``."""
-    selected = [int(i) for i in result.selected]
-    bound = None
-    if result.bound is not None:
-        bound = {
-            "logdet_upper": _opt(result.bound.logdet_upper),
-            "d_efficiency": _opt(result.bound.d_efficiency),
-            "method": str(result.bound.method),
-            "status": str(getattr(result.bound, "status", "")) or None,
-            "gap": _opt(getattr(result.bound, "gap", None)),
-            "criterion_bound": _opt(getattr(result.bound, "criterion_bound", None)),
-            "criterion_efficiency": _opt(getattr(result.bound, "criterion_efficiency", None)),
-        }
-    return {
-        "selected": [ids[i] for i in selected],
-        "selected_index": selected,
-        "indices": indices_out(result.indices),
-        "bound": bound,
-        "logdet": finite_or_none(result.logdet),
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "criterion": str(result.criterion),
-        "method": str(result.method),
-        "status": str(result.status),
-        "time_limited": bool(result.time_limited),
-        "iterations": int(result.iterations),
-        "elapsed_s": float(result.elapsed_s),
-        "count": count,
-        "n_candidates": len(ids),
-        "warnings": [str(w) for w in result.warnings],
-    }
 
 
 @router.post("", response_model=SelectionResponse, summary="Select poses")
@@ -118,16 +72,14 @@ async def create_selection(
             parameters=names,
             noise=core_noise(body.noise),
             time_limit_s=limit,
-            seed=body.seed,
+            seed=DEFAULT_SEED if body.seed is None else body.seed,
         )
-    out = {
-        "id": new_id(),
-        **selection_body(result, ids, body.count),
-        "created_at": datetime.now(UTC).isoformat(),
-    }
+    response = SelectionResponse.from_result(
+        result, ids, id=new_id(), created_at=datetime.now(UTC).isoformat()
+    )
+    out = response.model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
-    out = finite_json(out)
-    await in_thread(store.put_result, "selection", out["id"], request, out)
+    await in_thread(store.put_result, "selection", response.id, request, out)
     return out
 
 

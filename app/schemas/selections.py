@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, Field
 
+from app.convert import finite_or_none, indices_out
 from app.schemas.common import (
     EXAMPLE_Q,
-    Criterion,
     Indices,
     Noise,
     Parameters,
@@ -17,8 +17,11 @@ from app.schemas.common import (
     RobotRef,
     with_example,
 )
+from core.vocabulary import Criterion, Method, Status
 
-Method = Literal["auto", "greedy", "exchange", "relaxation"]
+if TYPE_CHECKING:
+    from core.selection import Bound as CoreBound
+    from core.selection import SelectionResult
 
 
 def _example() -> dict[str, Any]:
@@ -64,7 +67,13 @@ class SelectionRequest(RobotRef):
         description="Bound on the selection's work, seconds (capped by OBSERVA_MAX_TIME_LIMIT_S,"
         " which is also the default).",
     )
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="Random seed (reproducible).")
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=2**63 - 1,
+        description="Seed of the search's random restarts; null means the default seed 0 (the"
+        " same request gives the same answer).",
+    )
 
 
 class Bound(BaseModel):
@@ -76,8 +85,11 @@ class Bound(BaseModel):
     d_efficiency: float | None = Field(
         description="exp((logdet − B)/L): the selection is at least this fraction D-optimal."
     )
-    method: str = Field(description="How the bound was obtained ('conic' or 'frank_wolfe').")
-    status: str | None = Field(None, description="The relaxation's status.")
+    method: str = Field(
+        description="How the bound was obtained: 'conic' (cvxpy + Clarabel) or 'first_order'"
+        " (spectral projected gradient, certified by the duality bound)."
+    )
+    status: Status | None = Field(None, description="How the relaxation ended.")
     gap: float | None = Field(None, description="logdet_upper − relaxed objective (slack).")
     criterion_bound: float | None = Field(
         None, description="E: upper bound on λ_min; A: lower bound on tr(C); null for D."
@@ -85,6 +97,23 @@ class Bound(BaseModel):
     criterion_efficiency: float | None = Field(
         None, description="E/A: the selection's value against that bound, in [0, 1]."
     )
+
+    @classmethod
+    def from_core(cls, bound: CoreBound) -> Bound:
+        """The schema of a core :class:`core.selection.Bound` (non-finite numbers → null)."""
+
+        def opt(value: float | None) -> float | None:
+            return None if value is None else finite_or_none(value)
+
+        return cls(
+            logdet_upper=opt(bound.logdet_upper),
+            d_efficiency=opt(bound.d_efficiency),
+            method=bound.method,
+            status=bound.status,
+            gap=opt(bound.gap),
+            criterion_bound=opt(bound.criterion_bound),
+            criterion_efficiency=opt(bound.criterion_efficiency),
+        )
 
 
 class SelectionResponse(BaseModel):
@@ -98,13 +127,45 @@ class SelectionResponse(BaseModel):
     logdet: float | None = Field(description="ln det(EᵀE) of the selection (null when −∞).")
     parameters: list[str] = Field(description="Identified parameter names, in column order.")
     unidentifiable: list[str] = Field(description="Parameters the candidates cannot identify.")
-    criterion: str = Field(description="The criterion used.")
-    method: str = Field(description="The method that produced the selection.")
-    status: str = Field(description="Engine status, e.g. 'optimal', 'time_limit'.")
+    criterion: Criterion = Field(description="The criterion used.")
+    method: Method = Field(description="The method that produced the selection.")
+    status: Status = Field(
+        description="How the search ended: 'converged' (no exchange improves the selection),"
+        " 'time_limit' (the best selection when time_limit_s was reached) or 'iteration_limit'."
+    )
+    message: str = Field("", description="One sentence saying why the search stopped.")
     time_limited: bool = Field(description="True when the time limit stopped the search.")
-    iterations: int = Field(description="Iterations of the method.")
+    iterations: int = Field(description="Accepted exchange swaps.")
     elapsed_s: float = Field(description="Engine time, seconds.")
     count: int = Field(description="Poses selected.")
     n_candidates: int = Field(description="Candidates given.")
     warnings: list[str] = Field(description="Anything the client should know.")
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
+
+    @classmethod
+    def from_result(
+        cls, result: SelectionResult, ids: list[str], *, id: str, created_at: str
+    ) -> SelectionResponse:
+        """The response of a core ``SelectionResult`` over the candidate ``ids``."""
+        selected = [int(i) for i in result.selected]
+        return cls(
+            id=id,
+            selected=[ids[i] for i in selected],
+            selected_index=selected,
+            indices=Indices(**indices_out(result.indices)),
+            bound=None if result.bound is None else Bound.from_core(result.bound),
+            logdet=finite_or_none(result.logdet),
+            parameters=list(result.parameters),
+            unidentifiable=list(result.unidentifiable),
+            criterion=result.criterion,
+            method=result.method,
+            status=result.status,
+            message=result.message,
+            time_limited=result.time_limited,
+            iterations=int(result.iterations),
+            elapsed_s=float(result.elapsed_s),
+            count=len(selected),
+            n_candidates=len(ids),
+            warnings=list(result.warnings),
+            created_at=created_at,
+        )

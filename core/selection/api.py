@@ -168,25 +168,22 @@ def work_blocks(U: np.ndarray, count: int, criterion: str) -> tuple[np.ndarray, 
 
     D: equilibrated and whitened (:func:`core.relaxation.whiten`), ``(M/N) Σ A_i = I``; E/A: one
     scalar scale (the criteria depend on units, a common scale does not change their ranking).
-    Raises ``SelectionError(field="U")`` when ``Σ A_i`` is singular (dependent columns).
+    Raises ``SelectionError(field="U")`` when a column is zero or the Cholesky factor of the
+    equilibrated ``Σ A_i`` does not exist (dependent columns; near-dependent ones are the
+    caller's to remove, e.g. by :func:`core.identifiability.identify`).
     """
     n, _, L = U.shape
-    if criterion == "D":
-        try:
-            return whiten(U, count)
-        except RelaxationError:
-            raise SelectionError(
-                "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select "
-                "on a base regressor (identifiable columns only)",
-                field="U",
-            ) from None
-    total = gram(U, np.arange(n)) * (count / n)
-    if np.linalg.eigvalsh(total)[0] <= 0:
+    try:
+        Uw, shift = whiten(U, count)
+    except RelaxationError:
         raise SelectionError(
-            "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select on a "
-            "base regressor (identifiable columns only)",
+            "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select "
+            "on a base regressor (identifiable columns only)",
             field="U",
-        )
+        ) from None
+    if criterion == "D":
+        return Uw, shift
+    total = gram(U, np.arange(n)) * (count / n)
     s = L / float(np.trace(total))
     return U * math.sqrt(s), -L * math.log(s)
 

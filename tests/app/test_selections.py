@@ -158,3 +158,24 @@ def test_any_text_is_a_pose_id(client: TestClient) -> None:
     r = client.post("/v1/selections", json=body)
     assert r.status_code == 200, r.text
     assert "pose #3 / cell A" in r.json()["selected"]
+
+
+def test_same_request_twice_same_selection_with_and_without_a_seed(client: TestClient) -> None:
+    # The README's example, smaller (300 candidates, count 30): the default seed is 0 and the
+    # search does not depend on the clock unless time_limit_s is reached.
+    cands = candidates(client, 300, "xyz", seed=1)
+    body = {
+        "robot_id": "seed",
+        "candidates": cands,
+        "count": 30,
+        "noise": {"position_mm": 0.02},
+        "time_limit_s": 60,
+    }
+    runs = [client.post("/v1/selections", json=b) for b in (body, body, {**body, "seed": 0})]
+    assert all(r.status_code == 200 for r in runs), runs[0].text
+    out = [r.json() for r in runs]
+    assert out[0]["selected"] == out[1]["selected"] == out[2]["selected"]
+    assert out[0]["logdet"] == out[1]["logdet"] == out[2]["logdet"]
+    assert out[0]["bound"]["logdet_upper"] == out[1]["bound"]["logdet_upper"]
+    assert all(o["status"] == "converged" and not o["time_limited"] for o in out)
+    assert out[0]["message"] and out[0]["bound"]["method"] in ("conic", "first_order")

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.relaxation import (
+    FALLBACK_WARNING,
     RelaxationError,
     a_bound,
     d_bound,
@@ -156,3 +157,82 @@ def test_singular_candidates_raise_a_relaxation_error():
 def test_round_largest_keeps_required_first():
     z = np.array([0.1, 0.9, 0.2, 0.8, 1.0])
     assert round_largest(z, 3, np.array([0])).tolist() == [0, 4, 1]
+
+
+# ============================================================== scaling, fallback, vocabulary
+def _badly_scaled(seed: int, n: int = 50, r: int = 3, L: int = 6) -> np.ndarray:
+    """Random blocks with columns scaled by 1e-3 … 1e3 (condition of Σ A_i ≥ 1e6)."""
+    U = np.random.default_rng(seed).standard_normal((n, r, L))
+    return U * np.logspace(-3, 3, L)[None, None, :]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_conic_on_badly_scaled_blocks_matches_the_first_order_bound(seed):
+    U = _badly_scaled(seed)
+    flat = U.reshape(-1, U.shape[2])
+    assert np.linalg.cond(flat.T @ flat) >= 1e6
+    required = np.array([0, 1])
+    fo = relaxation(U, 10, required, "D", "first_order")
+    for con in (relaxation(U, 10, required, "D", "conic"), relax_conic(U, 10, required)):
+        assert con.method == "conic" and con.status == "converged" and con.accurate
+        assert abs(con.logdet_upper - fo.logdet_upper) <= 1e-3
+        assert con.logdet_upper >= con.relaxed_logdet - 1e-9
+    assert fo.method == "first_order" and fo.status == "converged"
+
+
+def test_bounds_on_badly_scaled_blocks_hold_against_exhaustive_search():
+    U = _badly_scaled(7, n=10, r=2, L=4)
+    opt_ld, opt_lam, opt_tr = _exhaustive(U, 4, [3])
+    for criterion in ("D", "E", "A"):
+        res = relaxation(U, 4, np.array([3]), criterion, "conic")
+        assert res.logdet_upper >= opt_ld - 1e-9
+        if criterion == "E":
+            assert res.criterion_bound >= opt_lam * (1 - 1e-9)
+        if criterion == "A":
+            assert res.criterion_bound <= opt_tr * (1 + 1e-9)
+
+
+def test_a_conic_solve_that_is_not_optimal_falls_back_to_the_first_order_method(monkeypatch):
+    import core.relaxation.conic as conic
+
+    real = conic.solve_conic
+
+    def inaccurate(problem, time_limit_s=None, options=None):
+        solve = real(problem, time_limit_s, {"max_iter": 3})  # stopped early: not optimal
+        assert not solve.optimal and solve.status == "iteration_limit"
+        return solve
+
+    monkeypatch.setattr(conic, "solve_conic", inaccurate)
+    U = _blocks(5, n=40, r=3, L=5)
+    res = relaxation(U, 8, np.zeros(0, int), "D", "conic")
+    fo = relaxation(U, 8, np.zeros(0, int), "D", "first_order")
+    assert FALLBACK_WARNING in res.warnings
+    assert res.status == "converged"
+    assert abs(res.logdet_upper - fo.logdet_upper) <= 1e-3
+
+
+def test_status_table_covers_every_cvxpy_status_and_words_are_the_vocabulary():
+    from core.relaxation import STATUS_MAP
+    from core.vocabulary import STATUSES
+
+    for name in (
+        cp.OPTIMAL,
+        cp.OPTIMAL_INACCURATE,
+        cp.USER_LIMIT,
+        cp.INFEASIBLE,
+        cp.INFEASIBLE_INACCURATE,
+        cp.UNBOUNDED,
+        cp.UNBOUNDED_INACCURATE,
+        cp.SOLVER_ERROR,
+    ):
+        ours, optimal, note = STATUS_MAP[name]
+        assert ours is None or ours in STATUSES
+        assert optimal == (name == cp.OPTIMAL) and (optimal or note)
+
+
+def test_first_order_work_is_fixed_by_iterations_not_the_clock():
+    U = whiten(_blocks(6, n=400, r=1, L=4), 20)[0]
+    a = relax_d_first_order(U, 20)
+    b = relax_d_first_order(U, 20)
+    assert a.iterations == b.iterations and a.logdet_upper == b.logdet_upper
+    assert np.array_equal(a.z, b.z)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -26,6 +27,7 @@ from core.selection import (
     gram,
     logdet_batch,
     pose_blocks,
+    select_blocks,
     select_poses,
     work_blocks,
 )
@@ -343,3 +345,115 @@ def test_stable_top_is_the_stable_argsort_prefix_with_ties():
     g[rng.choice(500, 40, replace=False)] = -np.inf
     for k in (1, 7, 100, 459, 460, 500):
         assert np.array_equal(_stable_top(g, k), np.argsort(-g, kind="stable")[:k])
+
+
+# ============================================================== block-level API, determinism
+def _random_blocks(seed: int, n: int = 200, r: int = 2, L: int = 8) -> np.ndarray:
+    return np.random.default_rng(seed).standard_normal((n, r, L))
+
+
+def test_select_blocks_on_a_non_kinematic_regressor():
+    U = _random_blocks(0)
+    U[::3, 1] = 0.0  # every third candidate measures one row only (zero-padded)
+    r = select_blocks(U, 20, method="auto")
+    assert r.selected.size == 20 and len(set(r.selected.tolist())) == 20
+    rows = U[r.selected].reshape(-1, 8)
+    assert r.logdet == pytest.approx(np.linalg.slogdet(rows.T @ rows)[1], abs=1e-9)
+    assert r.parameters == tuple(f"u{k}" for k in range(8)) and r.unidentifiable == ()
+    assert r.status == "converged" and r.message
+    assert r.bound is not None and r.bound.logdet_upper >= r.logdet
+    assert r.bound.status in STATUSES and r.bound.method == "first_order"
+    # far better than random subsets of the same size
+    rng = np.random.default_rng(1)
+    rand = [np.linalg.slogdet(gram(U, rng.choice(200, 20, replace=False)))[1] for _ in range(200)]
+    assert r.logdet > max(rand)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_select_blocks_bound_holds_against_exhaustive_search_on_random_blocks(seed):
+    U = _random_blocks(seed, n=11, r=2, L=4) * np.array([1e-3, 1.0, 10.0, 1e3])
+    best = max(
+        np.linalg.slogdet(gram(U, np.array(s)))[1]
+        for s in itertools.combinations(range(11), 4)
+        if seed in s
+    )
+    r = select_blocks(U, 4, required=[seed], seed=seed)
+    assert r.selected[0] == seed and best - 1e-7 <= r.logdet <= best + 1e-7
+    assert r.bound is not None and r.bound.logdet_upper >= best - 1e-9
+
+
+@pytest.mark.parametrize("method", ["greedy", "exchange", "auto", "relaxation"])
+def test_select_blocks_on_the_pose_blocks_equals_select_poses(method):
+    c = generate_candidates(MODEL, 300, "xyz", seed=3)
+    noise = Noise(position_mm=0.02)
+    blocks = pose_blocks(MODEL, c.q_deg, c.kinds, None, noise)
+    a = select_poses(MODEL, c.q_deg, c.kinds, 30, method=method, noise=noise, required=[4])
+    b = select_blocks(blocks.U, 30, method=method, required=[4], names=blocks.parameters)
+    assert a.selected.tolist() == b.selected.tolist()
+    assert a.logdet == b.logdet and a.parameters == b.parameters
+    assert a.unidentifiable == blocks.unidentifiable and b.unidentifiable == ()
+    if method in ("auto", "relaxation"):
+        assert a.bound is not None and b.bound is not None
+        # everything but the clock: the same certificate
+        assert dataclasses.replace(a.bound, elapsed_s=0.0) == dataclasses.replace(
+            b.bound, elapsed_s=0.0
+        )
+    else:
+        assert a.bound is None and b.bound is None
+
+
+def test_greedy_and_exchange_carry_the_bound_when_asked_and_select_the_same():
+    U = _random_blocks(5, n=300, r=3, L=6)
+    for method in ("greedy", "exchange"):
+        plain = select_blocks(U, 25, method=method)
+        with_bound = select_blocks(U, 25, method=method, bound=True)
+        assert plain.bound is None
+        assert with_bound.selected.tolist() == plain.selected.tolist()
+        assert with_bound.bound is not None
+        assert with_bound.bound.logdet_upper >= with_bound.logdet
+        assert 0 < with_bound.bound.d_efficiency <= 1
+
+
+def test_same_request_same_answer_without_a_seed():
+    # The README's case, smaller: auto's restarts draw from the default seed, and no phase
+    # stops on the clock unless time_limit_s is reached.
+    c = generate_candidates(MODEL, 300, "xyz", seed=1)
+    noise = Noise(position_mm=0.02)
+    runs = [
+        select_poses(MODEL, c.q_deg, c.kinds, 30, noise=noise, time_limit_s=60, seed=s)
+        for s in (None, None, 0)
+    ]
+    assert runs[0].selected.tolist() == runs[1].selected.tolist() == runs[2].selected.tolist()
+    assert runs[0].logdet == runs[1].logdet == runs[2].logdet
+    assert runs[0].bound.logdet_upper == runs[1].bound.logdet_upper
+    assert all(r.status == "converged" and not r.time_limited for r in runs)
+
+
+def test_select_blocks_errors_are_typed_and_name_the_field():
+    from core.errors import InputError
+    from core.errors import SelectionError as CoreSelectionError
+
+    assert SelectionError is CoreSelectionError
+    U = _random_blocks(0, n=20, r=1, L=4)
+    cases = [
+        (lambda: select_blocks(U[0], 3), "U"),
+        (lambda: select_blocks(np.where(np.eye(20, 1, -3)[:, :, None] > 0, np.nan, U), 5), "U"),
+        (lambda: select_blocks(np.concatenate([U, 0 * U[:, :, :1]], axis=2), 5), "U"),
+        (
+            lambda: select_blocks(np.concatenate([U, 0 * U[:, :, :1]], axis=2), 5, criterion="E"),
+            "U",
+        ),
+        (lambda: select_blocks(U, 3), "count"),  # 3 rows for 4 columns
+        (lambda: select_blocks(U, 21), "count"),
+        (lambda: select_blocks(U, 5, required=[2, 2]), "required[1]"),
+        (lambda: select_blocks(U, 5, criterion="Q"), "criterion"),
+        (lambda: select_blocks(U, 5, method="magic"), "method"),
+        (lambda: select_blocks(U, 5, seed=-1), "seed"),
+        (lambda: select_blocks(U, 5, restarts=-1), "restarts"),
+        (lambda: select_blocks(U, 5, time_limit_s=0), "time_limit_s"),
+        (lambda: select_blocks(U, 5, names=["a"]), "names"),
+    ]
+    for call, field in cases:
+        with pytest.raises(CoreSelectionError) as info:
+            call()
+        assert isinstance(info.value, InputError) and info.value.field == field, (field, info)
