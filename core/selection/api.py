@@ -26,7 +26,13 @@ import numpy as np
 
 from core.errors import SelectionError
 from core.observability import Indices, observability_indices
-from core.relaxation import RelaxationError, RelaxationResult, round_largest, whiten
+from core.relaxation import (
+    RelaxationError,
+    RelaxationResult,
+    round_largest,
+    whiten,
+    whiten_with_factor,
+)
 from core.selection.bounds import Bound, relax_for_selection, to_bound
 from core.selection.budget import Clock
 from core.selection.criteria import CRITERION_CLASSES, REGULARIZATION, _Criterion
@@ -166,15 +172,19 @@ def check_required(required: Sequence[int], n: int) -> np.ndarray:
 def work_blocks(U: np.ndarray, count: int, criterion: str) -> tuple[np.ndarray, float]:
     """Blocks in work coordinates, and the logdet shift: logdet = logdet_work + shift.
 
-    D: equilibrated and whitened (:func:`core.relaxation.whiten`), ``(M/N) Σ A_i = I``; E/A: one
-    scalar scale (the criteria depend on units, a common scale does not change their ranking).
-    Raises ``SelectionError(field="U")`` when a column is zero or the Cholesky factor of the
-    equilibrated ``Σ A_i`` does not exist (dependent columns; near-dependent ones are the
+    D: whitened, ``U_i C⁻ᵀ`` with ``CCᵀ = (M/N) Σ A_i`` (columns equilibrated first only when
+    that Cholesky factor does not exist in floating point, :func:`core.relaxation.whiten`);
+    E/A: one scalar scale (the criteria depend on units, a common scale does not change their
+    ranking). Raises ``SelectionError(field="U")`` when a column is zero or no Cholesky factor
+    of the equilibrated ``Σ A_i`` exists (dependent columns; near-dependent ones are the
     caller's to remove, e.g. by :func:`core.identifiability.identify`).
     """
     n, _, L = U.shape
     try:
-        Uw, shift = whiten(U, count)
+        try:
+            Uw, shift, _ = whiten_with_factor(U, count)
+        except RelaxationError:
+            Uw, shift = whiten(U, count)
     except RelaxationError:
         raise SelectionError(
             "the candidates' columns are linearly dependent (Σ UᵢᵀUᵢ is singular); select "
