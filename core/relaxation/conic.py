@@ -143,6 +143,7 @@ def _conic_problem(
     if required.size:
         cons.append(z[required] == 1)
     psd = None
+    objective: Any
     if criterion == "D":
         objective = cp.Maximize(cp.log_det(X))
     elif criterion == "E":
@@ -163,7 +164,7 @@ def _conic_problem(
 def relax_conic(
     U: np.ndarray,
     count: int,
-    required: Sequence[int] = (),
+    required: Sequence[int] | np.ndarray = (),
     criterion: str = "D",
     time_limit_s: float | None = None,
     options: Mapping[str, object] | None = None,
@@ -183,7 +184,7 @@ def relax_conic(
     """
     start = time.perf_counter()
     N, r, L = U.shape
-    required = np.asarray(required, dtype=int)
+    req = np.asarray(required, dtype=int)
     if scaled:
         Ue, Uw, shift_e, C, d = U, U, 0.0, np.eye(L), np.ones(L)
     else:
@@ -194,28 +195,28 @@ def relax_conic(
     Tinv = scipy.linalg.solve_triangular(C, np.eye(L), lower=True) / d[None, :]
     Q = Tinv @ Tinv.T
     Q = (Q + Q.T) / (2.0 * np.trace(Q))
-    problem, zvar, psd = _conic_problem(Uw, count, required, criterion, Q)
+    problem, zvar, psd = _conic_problem(Uw, count, req, criterion, Q)
     solve = solve_conic(problem, time_limit_s, options)
     if zvar.value is None:
         raise RelaxationError("relaxation: Clarabel returned no point; hint: use the first-order")
     z = np.clip(np.asarray(zvar.value, dtype=float), 0.0, 1.0)
-    z[required] = 1.0
+    z[req] = 1.0
     Xe = np.einsum("n,nri,nrj->ij", z, Ue, Ue)
     Xe = (Xe + Xe.T) * 0.5
     sign, relaxed = np.linalg.slogdet(Xe)
     relaxed = float(relaxed) + shift_e if sign > 0 else -math.inf
-    upper = d_bound(Ue, Xe, count, required) + shift_e
+    upper = d_bound(Ue, Xe, count, req) + shift_e
     crit_bound = None
     if criterion in ("E", "A"):
         X = Xe * np.outer(d, d)
         if criterion == "E":
             w, v = np.linalg.eigh(X)
-            crit_bound = e_bound(U, np.outer(v[:, 0], v[:, 0]), count, required)
+            crit_bound = e_bound(U, np.outer(v[:, 0], v[:, 0]), count, req)
             if psd is not None and psd.dual_value is not None:
                 Z = Tinv.T @ np.asarray(psd.dual_value) @ Tinv  # tr(Z̃X̃) = tr(Z X)
-                crit_bound = min(crit_bound, e_bound(U, Z, count, required))
+                crit_bound = min(crit_bound, e_bound(U, Z, count, req))
         else:
-            crit_bound = a_bound(U, X, count, required)
+            crit_bound = a_bound(U, X, count, req)
     return RelaxationResult(
         z=z,
         logdet_upper=upper,

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -109,7 +110,7 @@ def _value(flat: np.ndarray, r: int, z: np.ndarray) -> float:
 def relax_d_first_order(
     U: np.ndarray,
     count: int,
-    required: Sequence[int] = (),
+    required: Sequence[int] | np.ndarray = (),
     z0: np.ndarray | None = None,
     time_limit_s: float | None = None,
     max_iter: int = MAX_ITERATIONS,
@@ -141,11 +142,11 @@ def relax_d_first_order(
     N, r, L = U.shape
     limit = math.inf if time_limit_s is None else max(0.0, time_limit_s)
     gap_tol = FIRST_ORDER_GAP * L if gap_tol is None else gap_tol
-    required = np.asarray(required, dtype=int)
+    req = np.asarray(required, dtype=int)
     fixed = np.zeros(N, dtype=bool)
-    fixed[required] = True
+    fixed[req] = True
     free_idx = np.flatnonzero(~fixed)
-    m_free = float(count - required.size)
+    m_free = float(count - req.size)
     flat = U.reshape(-1, L)
     uniform = np.ones(N)
     uniform[free_idx] = m_free / max(free_idx.size, 1)
@@ -154,17 +155,18 @@ def relax_d_first_order(
     else:
         z = np.ones(N)
         z[free_idx] = project_capped_simplex(np.asarray(z0, dtype=float)[free_idx], m_free)
-    f, g_full = _value_grad(flat, r, z)
-    if g_full is None:  # the start is singular: fall back to the uniform point
+    f, g0 = _value_grad(flat, r, z)
+    if g0 is None:  # the start is singular: fall back to the uniform point
         z = uniform.copy()
-        f, g_full = _value_grad(flat, r, z)
-        if g_full is None:
+        f, g0 = _value_grad(flat, r, z)
+        if g0 is None:
             raise RelaxationError(
                 "relaxation: the candidates do not identify the parameters (Σ A_i singular)"
             )
+    g_full: Any = g0
 
     def certify(f: float, g: np.ndarray) -> float:
-        S = top_sum(g, count, required)
+        S = top_sum(g, count, req)
         return f + L * math.log(S / L)
 
     best_bound = certify(f, g_full)
@@ -211,6 +213,8 @@ def relax_d_first_order(
             if not math.isfinite(f_try):
                 break
             f_new, g_new = _value_grad(flat, r, z_try, work)
+            if g_new is None:
+                break
             s_, y_ = z_try[work] - z[work], g_new - g
             sy = float(s_ @ y_)
             alpha = float(s_ @ s_) / -sy if sy < 0 else alpha * 4.0
@@ -219,7 +223,10 @@ def relax_d_first_order(
             history.append(f)
             if it >= max_iter or time.perf_counter() - start >= limit:
                 break
-        f, g_full = _value_grad(flat, r, z)
+        f, g_next = _value_grad(flat, r, z)
+        if g_next is None:
+            break
+        g_full = g_next
         best_bound = min(best_bound, certify(f, g_full))
         if f > best_f:
             best_z, best_f = z.copy(), f

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from core.relaxation import (
 from core.selection.budget import Clock
 from core.selection.criteria import _Criterion
 from core.selection.linalg import gram, inv_spd
-from core.vocabulary import Outcome
+from core.vocabulary import Criterion, Outcome
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -118,7 +119,9 @@ def relax_for_selection(
             if res.criterion_bound is not None:
                 cands.append(res.criterion_bound)
             value = max(cands)
-        res = dataclasses.replace(res, criterion=crit.name, criterion_bound=float(value))
+        res = dataclasses.replace(
+            res, criterion=cast(Criterion, crit.name), criterion_bound=float(value)
+        )
     warnings.extend(res.warnings)
     if res.status == "time_limit":
         clock.hit = True

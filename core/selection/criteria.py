@@ -9,6 +9,8 @@ Woodbury identity (A) or λ_min directly (E). The D exchange itself is
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from core.selection.linalg import gram, inv_spd, logdet_batch, logdet_spd, quad_diag
@@ -54,12 +56,12 @@ class _Criterion:
     def add_gains(self, X: np.ndarray, idx: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, object]:
+    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, Any]:
         """Per-candidate t_i with ``gain(i in, j out) ≤ t_i − t_j``, and a cache for pairs."""
         raise NotImplementedError
 
     def pair_gains(
-        self, X: np.ndarray, cache: object, cand: np.ndarray, out: np.ndarray
+        self, X: np.ndarray, cache: Any, cand: np.ndarray, out: np.ndarray
     ) -> np.ndarray:
         raise NotImplementedError
 
@@ -78,7 +80,7 @@ class _DCriterion(_Criterion):
         P = quad_diag(Ui @ inv_spd(X), Ui)
         return logdet_batch(self.eye_r + P)
 
-    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, object]:
+    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, Any]:
         """Leverages ``t_i = tr(X⁻¹A_i)`` (the D exchange itself is :func:`_exchange_d`)."""
         Xinv = inv_spd(X)
         W = self.U @ Xinv
@@ -99,7 +101,7 @@ class _ACriterion(_Criterion):
         H = np.matmul(W, W.transpose(0, 2, 1))
         return np.einsum("nab,nba->n", np.linalg.inv(self.eye_r + P), H)
 
-    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, object]:
+    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, Any]:
         Xinv = inv_spd(X)
         W = self.U @ Xinv
         H = np.matmul(W, W.transpose(0, 2, 1))
@@ -107,7 +109,7 @@ class _ACriterion(_Criterion):
         return np.trace(H, axis1=1, axis2=2), (W, P, H)
 
     def pair_gains(
-        self, X: np.ndarray, cache: object, cand: np.ndarray, out: np.ndarray
+        self, X: np.ndarray, cache: Any, cand: np.ndarray, out: np.ndarray
     ) -> np.ndarray:
         # tr(X'⁻¹) = tr X⁻¹ − tr(G⁻¹ H), X' = X + VᵀDV, V = [U_i; U_j], D = diag(I, −I),
         # G = D + V X⁻¹ Vᵀ, H = V X⁻² Vᵀ (Woodbury).
@@ -153,13 +155,13 @@ class _ECriterion(_Criterion):
         Y = X[None] + np.matmul(Ui.transpose(0, 2, 1), Ui)
         return np.linalg.eigvalsh(Y)[:, 0] - lam0
 
-    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, object]:
+    def first_order(self, X: np.ndarray) -> tuple[np.ndarray, Any]:
         _, vecs = np.linalg.eigh(X)
         v = vecs[:, 0]
         return np.sum((self.U @ v) ** 2, axis=1), None
 
     def pair_gains(
-        self, X: np.ndarray, cache: object, cand: np.ndarray, out: np.ndarray
+        self, X: np.ndarray, cache: Any, cand: np.ndarray, out: np.ndarray
     ) -> np.ndarray:
         lam0 = self.value(X)
         Ai = np.matmul(self.U[cand].transpose(0, 2, 1), self.U[cand])

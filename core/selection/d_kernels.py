@@ -19,6 +19,7 @@ import scipy.linalg
 from core.selection.budget import Clock, ExchangeOutcome
 from core.selection.criteria import D_TOLERANCE
 from core.selection.linalg import gram, logdet_batch, logdet_spd
+from core.vocabulary import Status
 
 #: Best adders evaluated first in each D exchange iteration.
 SHORTLIST = 96
@@ -318,7 +319,7 @@ def _exchange_d(
     sel = np.array(selected, dtype=int)
     state = _DState(U, Ut, sel, delta)
     swaps = 0
-    status = "converged"
+    status: Status = "converged"
     free_pos = np.arange(n_fixed, sel.size)
     if free_pos.size == 0 or sel.size >= N:
         return ExchangeOutcome(sel, state.value(), 0, status)

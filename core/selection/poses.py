@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -75,7 +76,7 @@ def pose_blocks(
         raise SelectionError("expected at least one parameter name", field="parameters")
     if len(set(names)) != len(names):
         raise SelectionError("a parameter is listed twice", field="parameters")
-    ep = error_propagation(model, q, kinds_arr, names, noise)
+    ep = error_propagation(model, q, cast(Sequence[str], kinds_arr), names, noise)
     idf = identify(ep.E, names)
     if parameters is not None and idf.dependent:
         details = "; ".join(

@@ -19,6 +19,7 @@ import numpy as np
 from core.selection.budget import MAX_SWAPS, Clock, ExchangeOutcome
 from core.selection.criteria import _Criterion, _DCriterion, _ECriterion
 from core.selection.d_kernels import CHUNK_ELEMENTS, _exchange_d, _greedy_d
+from core.vocabulary import Status
 
 #: Default number of perturbation restarts of ``auto`` (D).
 DEFAULT_RESTARTS = 48
@@ -123,7 +124,7 @@ def exchange(
     X = crit.base(sel)
     value = crit.value(X)
     swaps = 0
-    status = "converged"
+    status: Status = "converged"
     free_pos = np.arange(n_fixed, sel.size)
     if free_pos.size == 0 or sel.size >= N:
         return ExchangeOutcome(sel, value, 0, status)
