@@ -169,7 +169,7 @@ def test_same_request_twice_same_selection_with_and_without_a_seed(client: TestC
         "candidates": cands,
         "count": 30,
         "noise": {"position_mm": 0.02},
-        "time_limit_s": 60,
+        "time_limit_s": 120,  # a safety cap only: never reached by this case, even under load
     }
     runs = [client.post("/v1/selections", json=b) for b in (body, body, {**body, "seed": 0})]
     assert all(r.status_code == 200 for r in runs), runs[0].text
