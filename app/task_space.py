@@ -98,6 +98,7 @@ def run_args(
     names: list[str] | None,
     time_limit_s: float,
     calibrated: list[tuple[list[float], str]] | None = None,
+    seed: int | None = None,
 ) -> tuple[tuple[Any, ...], dict[str, Any], list[int]]:
     """Arguments of :func:`select_for_work`, and the candidate positions it chooses from
     (the candidates not already measured)."""
@@ -131,7 +132,7 @@ def run_args(
         "parameters": names,
         "method": body.method,
         "time_limit_s": time_limit_s,
-        "seed": body.seed,
+        "seed": body.seed if seed is None else seed,
         "with_accuracy_map": body.accuracy_map,
         "refine": body.refine,
     }
@@ -174,6 +175,7 @@ def task_space_body(result: TaskSpaceSelection, ids: list[str], keep: list[int])
         "criterion": result.criterion,
         "method": result.method,
         "status": result.status,
+        "message": result.message,
         "time_limited": result.status == "time_limit",
         "iterations": int(result.iterations),
         "elapsed_s": float(result.elapsed_s),

@@ -8,23 +8,15 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query
 
 from app.body import offloaded_body
-from app.convert import (
-    check_count,
-    core_noise,
-    finite_or_none,
-    indices_out,
-    parameter_names,
-    pose_arrays,
-)
+from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
-from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
 from app.task_space import calibration_poses, run_args, task_space_body
-from core.selection import select_poses
+from core.selection import DEFAULT_SEED, select_poses
 from core.task_space_selection import select_for_work
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
@@ -43,44 +35,6 @@ def required_indices(ids: list[str], required: list[str]) -> list[int]:
             raise InputError(("body", "required", k), f"candidate {pose_id!r} is required twice")
         out.append(position[pose_id])
     return out
-
-
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
-def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
-    """The response body (without id/created_at) of a core ``SelectionResult``."""
-    selected = [int(i) for i in result.selected]
-    bound = None
-    if result.bound is not None:
-        bound = {
-            "logdet_upper": _opt(result.bound.logdet_upper),
-            "d_efficiency": _opt(result.bound.d_efficiency),
-            "method": str(result.bound.method),
-            "status": str(getattr(result.bound, "status", "")) or None,
-            "gap": _opt(getattr(result.bound, "gap", None)),
-            "criterion_bound": _opt(getattr(result.bound, "criterion_bound", None)),
-            "criterion_efficiency": _opt(getattr(result.bound, "criterion_efficiency", None)),
-        }
-    return {
-        "selected": [ids[i] for i in selected],
-        "selected_index": selected,
-        "indices": indices_out(result.indices),
-        "bound": bound,
-        "logdet": finite_or_none(result.logdet),
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "criterion": str(result.criterion),
-        "method": str(result.method),
-        "status": str(result.status),
-        "time_limited": bool(result.time_limited),
-        "iterations": int(result.iterations),
-        "elapsed_s": float(result.elapsed_s),
-        "count": count,
-        "n_candidates": len(ids),
-        "warnings": [str(w) for w in result.warnings],
-    }
 
 
 @router.post("", response_model=SelectionResponse, summary="Select poses")
@@ -106,17 +60,22 @@ async def create_selection(
         )
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
+    seed = DEFAULT_SEED if body.seed is None else body.seed
     prior_forms = (body.measured, body.work, body.calibration_id)
     if body.criterion == "I" or any(v is not None for v in prior_forms):
         # task space and next best poses (issue 13): app/task_space.py converts
         calibrated = await calibration_poses(body, store)
         args, kwargs, keep = run_args(
-            model, body, ids, q, kinds, required, names, limit, calibrated
+            model, body, ids, q, kinds, required, names, limit, calibrated, seed
         )
         with at():
             result_i = await runner.run("selection", select_for_work, *args, **kwargs)
-        body_out = task_space_body(result_i, ids, keep)
-        return await _store(body, store, body_out)
+        response = SelectionResponse(
+            **task_space_body(result_i, ids, keep),
+            id=new_id(),
+            created_at=datetime.now(UTC).isoformat(),
+        )
+        return await _store(body, store, response)
     assert body.count is not None  # the request validator requires it for D, E and A
     with at():
         result = await runner.run(
@@ -132,17 +91,19 @@ async def create_selection(
             parameters=names,
             noise=core_noise(body.noise),
             time_limit_s=limit,
-            seed=body.seed,
+            seed=seed,
         )
-    return await _store(body, store, selection_body(result, ids, body.count))
+    response = SelectionResponse.from_result(
+        result, ids, id=new_id(), created_at=datetime.now(UTC).isoformat()
+    )
+    return await _store(body, store, response)
 
 
-async def _store(body: SelectionRequest, store: Any, result_body: dict[str, Any]) -> dict[str, Any]:
-    """Give the body an id and a time, store it with its request, return it."""
-    out = {"id": new_id(), **result_body, "created_at": datetime.now(UTC).isoformat()}
+async def _store(body: SelectionRequest, store: Any, response: SelectionResponse) -> dict[str, Any]:
+    """Store the response with its request; return its JSON body."""
+    out = response.model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
-    out = finite_json(out)
-    await in_thread(store.put_result, "selection", out["id"], request, out)
+    await in_thread(store.put_result, "selection", response.id, request, out)
     return out
 
 
