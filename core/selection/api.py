@@ -69,7 +69,11 @@ class SelectionResult(Outcome):
     greedy_logdet : logdet after the greedy phase (D; NaN otherwise).
     restarts : perturbation restarts run (auto).
     criterion_value : the criterion of the selection in the caller's units: logdet (D),
-        λ_min(E_SᵀE_S) (E) or tr((E_SᵀE_S)⁻¹) (A, smaller is better).
+        λ_min(E_SᵀE_S) (E), tr((E_SᵀE_S)⁻¹) (A, smaller is better) or tr(W C) (I, smaller is
+        better; C includes the prior).
+    predicted_rms_mm, predicted_rms_lower_mm : I: ``sqrt(tr(W C))`` and the root of its
+        certified lower bound over every selection of this count (NaN otherwise).
+    count_lower : with ``target_rms_mm``: certified, no selection of fewer poses reaches it.
     status, message, iterations (accepted exchange swaps), elapsed_s, warnings :
         :class:`core.vocabulary.Outcome`; ``status`` is ``"converged"``, ``"time_limit"`` (the
         best selection so far) or ``"iteration_limit"`` (an exchange hit its swap cap).
@@ -86,6 +90,9 @@ class SelectionResult(Outcome):
     greedy_logdet: float = -math.inf
     restarts: int = 0
     criterion_value: float = math.nan
+    predicted_rms_mm: float = math.nan
+    predicted_rms_lower_mm: float = math.nan
+    count_lower: int | None = None
 
     @property
     def time_limited(self) -> bool:
@@ -209,7 +216,7 @@ def _criterion_value(criterion: str, indices: Indices) -> float:
 
 def select_blocks(
     U: np.ndarray,
-    count: int,
+    count: int | None,
     *,
     criterion: str = "D",
     method: str = "auto",
@@ -219,6 +226,9 @@ def select_blocks(
     restarts: int | None = None,
     bound: bool | None = None,
     names: Sequence[str] | None = None,
+    work: np.ndarray | None = None,
+    prior: np.ndarray | None = None,
+    target_rms_mm: float | None = None,
 ) -> SelectionResult:
     """Choose ``count`` of N candidates, given as information blocks, maximizing the criterion.
 
@@ -240,6 +250,13 @@ def select_blocks(
         when True (it costs about as much as the search at N = 10,000), after the search, so
         the selection is the same either way.
     names : the L column names reported as ``parameters`` (default ``"u0"``, ``"u1"``, …).
+    work : criterion ``"I"``: W (L × L) or work blocks J (P, k, L), ``W = (1/P) Σ J_pᵀJ_p``
+        (:mod:`core.task_space`); the criterion is ``tr(W C)``, ``C = (X0 + Σ_S A_i)⁻¹``.
+    prior : X0 (L × L), information of poses already measured (I or D: the next best poses).
+    target_rms_mm : I: in place of ``count`` (None), the fewest poses with
+        ``sqrt(tr(W C)) ≤ target_rms_mm`` and the certified floor ``count_lower``.
+    I and D with a prior run on :mod:`core.selection.task_space` (the bound is always
+    computed there: it guides the search).
 
     Returns
     -------
@@ -270,6 +287,23 @@ def select_blocks(
         names = tuple(f"u{k}" for k in range(L))
     elif len(names) != L:
         raise SelectionError(f"expected {L} column names, got {len(names)}", field="names")
+    if criterion == "I" or prior is not None or target_rms_mm is not None:
+        from core.selection.task_space import select_task_space  # it imports this module
+
+        return select_task_space(
+            U,
+            count,
+            criterion=criterion,
+            work=work,
+            prior=prior,
+            target_rms_mm=target_rms_mm,
+            method=method,
+            required=required,
+            time_limit_s=time_limit_s,
+            seed=int(seed),
+            restarts=restarts,
+            names=names,
+        )
     req = check_required(required, N)
     count = check_count(count, N, req.size)
     rows = np.count_nonzero(np.any(U != 0.0, axis=2), axis=1)  # measured rows per candidate

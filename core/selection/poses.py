@@ -121,6 +121,11 @@ def select_poses(
     seed: int | None = DEFAULT_SEED,
     restarts: int | None = None,
     bound: bool | None = None,
+    work: object | None = None,
+    prior: np.ndarray | None = None,
+    measured_q_deg: np.ndarray | None = None,
+    measured_kinds: str | Sequence[str] = "position",
+    target_rms_mm: float | None = None,
 ) -> SelectionResult:
     """Choose ``count`` of the candidate poses that maximize the observability criterion.
 
@@ -138,6 +143,13 @@ def select_poses(
     parameters : names to identify (default: every geometric parameter the candidates identify).
     noise : row noise; when given, E is whitened and the indices are dimensionless.
     seed : None means the default seed :data:`~core.selection.api.DEFAULT_SEED`.
+    work : criterion ``"I"``: where the robot works — a :class:`core.task_space_selection.
+        WorkSpec` (joint values or a TCP box), work joint values (P, n) in degrees, or W / work
+        blocks in the identified columns (as :func:`select_blocks` takes them).
+    prior, measured_q_deg, measured_kinds : information already measured — X0 in the
+        identified columns, or the measured poses (their whitened rows give X0).
+    target_rms_mm : I: the fewest poses reaching this RMS over the work poses (``count``
+        ignored).
 
     Returns
     -------
@@ -152,9 +164,15 @@ def select_poses(
         malformed joint readings or unknown parameter names.
     """
     blocks = pose_blocks(model, q_deg, kinds, parameters, noise)
+    W = _work_matrix(model, work, blocks.parameters)
+    if measured_q_deg is not None and len(measured_q_deg):
+        from core.task_space import prior_information
+
+        X0 = prior_information(model, measured_q_deg, measured_kinds, blocks.parameters, noise)
+        prior = X0 if prior is None else prior + X0
     result = select_blocks(
         blocks.U,
-        count,
+        None if target_rms_mm is not None else count,
         criterion=criterion,
         method=method,
         required=required,
@@ -163,5 +181,34 @@ def select_poses(
         restarts=restarts,
         bound=bound,
         names=blocks.parameters,
+        work=W,
+        prior=prior,
+        target_rms_mm=target_rms_mm,
     )
     return dataclasses.replace(result, unidentifiable=blocks.unidentifiable)
+
+
+def _work_matrix(
+    model: RobotModel, work: object | None, parameters: Sequence[str]
+) -> np.ndarray | None:
+    """W over the identified columns from a WorkSpec or work joint values; W or work blocks
+    pass through (checked by :func:`select_blocks`)."""
+    if work is None:
+        return None
+    from core.task_space import work_region
+    from core.task_space_selection import WorkSpec, _work
+
+    if isinstance(work, WorkSpec):
+        return _work(model, work, parameters).W
+    arr = np.asarray(work, dtype=float)
+    if (
+        arr.ndim == 2
+        and arr.shape[1] == model.n_joints
+        and arr.shape
+        != (
+            len(parameters),
+            len(parameters),
+        )
+    ):
+        return work_region(model, arr, parameters).W
+    return arr
