@@ -40,23 +40,6 @@ def _picklable(exc: BaseException) -> bool:
     return True
 
 
-#: Transitional: input errors of engine modules not yet derived from core.errors.InputError
-#: (``core.selection.SelectionError`` is a plain ValueError until the selection package lands).
-#: Matched by module and name so that this list is inert once they derive from InputError.
-_LEGACY_INPUT_ERRORS = frozenset({("core.selection", "SelectionError")})
-
-
-def _legacy_input_error(exc: Exception) -> InputError | None:
-    """The :class:`InputError` equivalent of a legacy ``"field: message"`` input error."""
-    if (type(exc).__module__, type(exc).__name__) not in _LEGACY_INPUT_ERRORS:
-        return None
-    text = str(exc)
-    field, sep, message = text.partition(": ")
-    if not sep or " " in field:
-        return InputError(text)
-    return InputError(message, field=field)
-
-
 def guarded(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """``fn(*args, **kwargs)``. An :class:`core.errors.InputError` propagates as it is (→ 422;
     core/errors.py makes every subclass picklable); any other exception is a defect and
@@ -69,9 +52,6 @@ def guarded(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
             raise
         raise EngineDefect.of(exc) from exc
     except Exception as exc:
-        legacy = _legacy_input_error(exc)
-        if legacy is not None:
-            raise legacy from None
         raise EngineDefect.of(exc) from exc
 
 
@@ -95,7 +75,12 @@ class EngineRunner:
         self._pool: ProcessPoolExecutor | None = None
 
     def start(self) -> None:
-        """Create the process pool and start importing the engine in every worker."""
+        """Create the process pool and start importing the engine in every worker; in thread
+        mode set the engine's BLAS policy for this process instead."""
+        if not self.processes:
+            from core.blas import ENGINE_BLAS_THREADS, limit_blas_threads
+
+            limit_blas_threads(ENGINE_BLAS_THREADS)
         if self.processes and self._pool is None:
             self._pool = self._new_pool()
             for _ in range(self.workers):
