@@ -13,8 +13,8 @@ Method: damped least squares (Levenberg–Marquardt) on the joint angles, batche
 with e the position error (mm) and, for frame targets, the orientation error δφ
 (``R_target ≈ (I + [δφ]×) R(q)``, :func:`core.frames.rotation_error_rad`) scaled by a length
 (the robot's reach, mm per rad) so that both weigh alike; J the analytic joint columns
-(:func:`core.jacobian.pose_jacobian` with respect to ``j{i}.theta``, which is the derivative
-with respect to ``q_i``). A step is kept only if it lowers the target's error (else λ grows).
+(:func:`core.jacobian.joint_jacobian`: each joint element's column, per rad of a revolute joint
+and per mm of a prismatic one). A step is kept only if it lowers the target's error (else λ grows).
 The start is the nominal command when there is one (the correction is then small and the
 solution stays on the nominal command's branch), otherwise the best of several starts.
 
@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 
 from core.blas import single_threaded_blas
 from core.frames import rotation_error_rad, transform_from_frame
-from core.jacobian import pose_jacobian
+from core.jacobian import joint_jacobian
 from core.kinematics import forward_kinematics
 from core.robot import ModelError, RobotModel
 
@@ -80,8 +80,9 @@ class CompensationResult:
 
 
 def _reach_mm(model: RobotModel) -> float:
-    """A length scale of the arm: Σ |a| + |d| over joints plus the tool offset (mm)."""
-    total = sum(abs(j.a) + abs(j.d) for j in model.joints)
+    """A length scale of the arm: Σ |a| + |d| (DH) or the origin offsets (URDF) over joints,
+    plus the tool offset (mm)."""
+    total = sum(abs(j.a) + abs(j.d) + math.hypot(j.x, j.y, j.z) for j in model.joints)
     total += math.hypot(model.tool.x, model.tool.y, model.tool.z)
     return max(total, 1.0)
 
@@ -126,8 +127,9 @@ def _solve(
     tol_rad: float,
     max_iterations: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Batched Levenberg–Marquardt on joint angles (rad inside); returns q (deg), errors, its."""
-    names = [f"j{i}.theta" for i in range(1, model.n_joints + 1)]
+    """Batched Levenberg–Marquardt on joint readings (rad / mm inside); returns q (deg / mm),
+    errors, iterations."""
+    to_interface = 1.0 / model.joint_scale()
     scale = _reach_mm(model)
     orientation = r_t is not None
     q = q0.copy()
@@ -148,7 +150,7 @@ def _solve(
             break
         iterations += 1
         idx = np.flatnonzero(active)
-        jac, _ = pose_jacobian(model, q[idx], names, orientation=orientation)
+        jac, _ = joint_jacobian(model, q[idx], orientation=orientation)
         if orientation:
             jac[:, 3:] *= scale
         jtj = np.einsum("tki,tkj->tij", jac, jac)
@@ -159,8 +161,8 @@ def _solve(
         # joint motion, so the correction stays small.
         typical = np.einsum("tii->t", jtj) / n
         a = jtj + (lam[idx] * typical)[:, None, None] * eye
-        step = np.linalg.solve(a, jte[..., None])[..., 0]  # rad
-        trial = q[idx] + np.degrees(step)
+        step = np.linalg.solve(a, jte[..., None])[..., 0]  # rad (mm for prismatic joints)
+        trial = q[idx] + step * to_interface
         e_t, pos_t, ori_t = _errors(
             model, trial, p_t[idx], None if r_t is None else r_t[idx], scale
         )
@@ -230,9 +232,12 @@ def _solve_path(
     return q, pos, ori, total
 
 
-def _wrap_to_limits(q: np.ndarray, start: np.ndarray, limits: np.ndarray) -> np.ndarray:
-    """Shift each angle by whole turns into the limits (nearest the start) when possible."""
-    shifts = 360.0 * np.arange(-2, 3)
+def _wrap_to_limits(
+    q: np.ndarray, start: np.ndarray, limits: np.ndarray, prismatic: np.ndarray
+) -> np.ndarray:
+    """Shift each angle by whole turns into the limits (nearest the start) when possible
+    (prismatic readings, mm, are never shifted)."""
+    shifts = np.where(prismatic[:, None], 0.0, 360.0 * np.arange(-2, 3)[None, :])  # (n, 5)
     cand = q[..., None] + shifts  # (T, n, 5)
     inside = (cand >= limits[None, :, 0, None]) & (cand <= limits[None, :, 1, None])
     dist = np.abs(cand - start[..., None]) + np.where(inside, 0.0, 1e6)
@@ -388,7 +393,7 @@ def _compensate(
             tol_rad,
             max_iterations,
         )
-        q_wrapped = _wrap_to_limits(q_all, q0, limits)
+        q_wrapped = _wrap_to_limits(q_all, q0, limits, calibrated.prismatic())
         in_lim = np.all((q_wrapped >= limits[:, 0]) & (q_wrapped <= limits[:, 1]), axis=1)
         ok = pos_all <= tolerance_mm
         if r_t is not None:
@@ -406,7 +411,7 @@ def _compensate(
             "(the solution branch is not controlled; pass q_nominal_deg to stay on a branch)"
         )
 
-    q = _wrap_to_limits(q, start, limits)
+    q = _wrap_to_limits(q, start, limits, calibrated.prismatic())
     within = np.all((q >= limits[:, 0]) & (q <= limits[:, 1]), axis=1)
     reachable = pos <= tolerance_mm
     if r_t is not None:

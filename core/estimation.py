@@ -161,7 +161,7 @@ class _Problem:
         self.nominal = nominal
         self.noise = noise
         self.q_deg = meas.q_deg
-        self.q_rad = np.radians(meas.q_deg)
+        self.q_rad = nominal.q_internal(meas.q_deg)  # rad, or mm for prismatic joints
         self.kinds = meas.kinds
         self.chain = compile_chain(nominal)
         self.index = self.chain.index_of()

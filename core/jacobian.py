@@ -128,7 +128,7 @@ def pose_jacobian(
     Parameters
     ----------
     model : the robot (linearized at its own parameter values).
-    q_deg : array, shape (N, n), joint readings in degrees.
+    q_deg : array, shape (N, n), joint readings in degrees (mm for prismatic joints).
     parameters : names of the columns (default: every geometric parameter).
     orientation : include the three δφ rows (else only the position rows).
 
@@ -148,19 +148,51 @@ def _pose_jacobian_t(
     orientation: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Blocks laid out (L, N, rows), the layout the stacked E is a view of."""
-    q = model.check_q(q_deg)
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
     chain = compile_chain(model)
-    index = chain.index_of()
-    elements = np.array([index[name] for name in names], dtype=int)
+    element = chain.element_of()
+    return _element_blocks_t(
+        model, chain, q_deg, np.array([element[name] for name in names], dtype=int), orientation
+    )
+
+
+def _element_blocks_t(
+    model: RobotModel, chain: Chain, q_deg: np.ndarray, elements: np.ndarray, orientation: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Columns of chain elements ``elements`` laid out (L, N, rows), and the TCP (N, 3)."""
+    q = model.check_q(q_deg)
     with single_threaded_blas():
-        walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q), stations=True)
+        walk = walk_chain(
+            chain, model.parameter_vector(chain.names), model.q_internal(q), stations=True
+        )
         j_pos, j_ori = _columns(chain, walk, elements, orientation)
     blocks = j_pos if j_ori is None else np.concatenate([j_pos, j_ori], axis=1)
     # (L, rows, N) → (L, N, rows): rows of one pose adjacent, so Eᵀ is a reshape of it.
     return np.ascontiguousarray(blocks.transpose(0, 2, 1)), walk.origin.T
+
+
+def joint_jacobian(
+    model: RobotModel, q_deg: np.ndarray, orientation: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """The manipulator Jacobian: TCP motion per joint reading, from the joint elements' columns.
+
+    Parameters
+    ----------
+    model : the robot.
+    q_deg : array, shape (N, n), joint readings in degrees (mm for prismatic joints).
+    orientation : include the three δφ rows.
+
+    Returns
+    -------
+    J : array, shape (N, 6, n) (or (N, 3, n)), per rad of a revolute joint, per mm of a
+        prismatic one (a joint column is its element's column: ``u × (p − o)`` or ``u``).
+    tcp_mm : array, shape (N, 3), the TCP positions.
+    """
+    chain = compile_chain(model)
+    jt, tcp = _element_blocks_t(model, chain, q_deg, chain.joint_element, orientation)
+    return jt.transpose(1, 2, 0), tcp
 
 
 def error_propagation(

@@ -79,15 +79,18 @@ def walk_chain(
 
     The chain is cut at its joint elements. Between two joints the elements are constant, so
     they fold into one 4 × 4 transform applied to all poses by one small matrix product (BLAS);
-    a joint turns two axes elementwise. No loop over poses.
+    a revolute joint turns two axes elementwise, a prismatic one moves the origin along its
+    axis. No loop over poses.
 
     Parameters
     ----------
     chain : the elementary-transform sequence.
-    values : array, shape (K,), the parameter value of each element (mm or rad).
-    q_rad : array, shape (N, n_joints), joint readings in radians.
+    values : array, shape (P,), the value of each parameter in ``chain.names`` (mm or rad).
+    q_rad : array, shape (N, n_joints), joint readings in internal units: radians for revolute
+        joints, mm for prismatic ones (:meth:`core.robot.RobotModel.q_internal`).
     stations : also return each station (what Jacobian columns are built from).
     """
+    values = chain.element_values(values)
     n = q_rad.shape[0]
     axes = np.repeat(np.eye(3)[:, :, None], n, axis=2)  # axes[a, component, pose]
     origin = np.zeros((3, n))
@@ -100,18 +103,22 @@ def walk_chain(
         local_origin: list[np.ndarray] = []
         j = int(chain.joint[k])
         if j >= 0:
-            # R · R_a(t): the two other axes (b, c), cyclic after a, turn in their plane.
             a = int(chain.axis[k])
             t = values[k] + q_rad[:, j]
-            cos, sin = np.cos(t), np.sin(t)
-            b, c = (a + 1) % 3, (a + 2) % 3
-            turned = np.empty_like(axes)
-            turned[a] = axes[a]
-            np.multiply(cos, axes[b], out=turned[b])
-            turned[b] += sin * axes[c]
-            np.multiply(cos, axes[c], out=turned[c])
-            turned[c] -= sin * axes[b]
-            axes = turned
+            if chain.rotation[k]:
+                # R · R_a(t): the two other axes (b, c), cyclic after a, turn in their plane.
+                cos, sin = np.cos(t), np.sin(t)
+                b, c = (a + 1) % 3, (a + 2) % 3
+                turned = np.empty_like(axes)
+                turned[a] = axes[a]
+                np.multiply(cos, axes[b], out=turned[b])
+                turned[b] += sin * axes[c]
+                np.multiply(cos, axes[c], out=turned[c])
+                turned[c] -= sin * axes[b]
+                axes = turned
+            else:
+                # T_a(t): the origin slides along axis a; the axes stay.
+                origin = origin + t * axes[a]
             members.append(k)
             local_axis.append(np.eye(3)[a])
             local_origin.append(np.zeros(3))
@@ -146,7 +153,7 @@ def forward_kinematics(model: RobotModel, q_deg: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     model : the robot.
-    q_deg : array, shape (N, n) or (n,), joint readings in degrees.
+    q_deg : array, shape (N, n) or (n,), joint readings in degrees (mm for prismatic joints).
 
     Returns
     -------
@@ -155,7 +162,7 @@ def forward_kinematics(model: RobotModel, q_deg: np.ndarray) -> np.ndarray:
     q = model.check_q(q_deg)
     chain = compile_chain(model)
     with single_threaded_blas():
-        walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q))
+        walk = walk_chain(chain, model.parameter_vector(chain.names), model.q_internal(q))
     return walk.transforms()
 
 

@@ -1,9 +1,12 @@
-"""Robot models: serial revolute chains in the ``dh_hayati`` and ``mdh`` conventions.
+"""Robot models: serial chains of revolute and prismatic joints in the ``dh``, ``dh_hayati``,
+``mdh`` and ``urdf`` conventions (CONVENTIONS.md).
 
 A :class:`RobotModel` holds numbers exactly as CONVENTIONS.md defines them, in interface units
 (mm, degrees). The engine works on a flat parameter vector in internal units (mm, radians),
-named ``base.x … base.rz``, ``j{i}.theta|d|a|alpha|beta``, ``tool.x … tool.rz``;
-:meth:`RobotModel.parameter_vector` and :meth:`RobotModel.with_parameters` convert between them.
+named ``base.x … base.rz``, ``j{i}.theta|d|a|alpha|beta`` (DH family) or ``j{i}.x … j{i}.rz``
+(URDF joint origins), ``tool.x … tool.rz``; :meth:`RobotModel.parameter_vector` and
+:meth:`RobotModel.with_parameters` convert between them. Joint readings are degrees for
+revolute joints and mm for prismatic ones; :meth:`RobotModel.q_internal` makes them rad / mm.
 """
 
 from __future__ import annotations
@@ -17,15 +20,21 @@ from typing import Any
 
 import numpy as np
 
-CONVENTIONS = ("dh_hayati", "mdh")
+from core.errors import ModelError
+
+CONVENTIONS = ("dh_hayati", "mdh", "dh", "urdf")
+#: Conventions whose joints are described by DH link parameters.
+DH_CONVENTIONS = ("dh_hayati", "mdh", "dh")
+JOINT_TYPES = ("revolute", "prismatic")
 FRAME_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
 JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
+#: A URDF joint's error parameters: its origin frame (CONVENTIONS.md, ``urdf``).
+URDF_FIELDS = FRAME_FIELDS
 #: Fields that are angles (stored in degrees, radians inside the engine).
 ANGLE_FIELDS = frozenset({"theta", "alpha", "beta", "rx", "ry", "rz"})
-
-
-class ModelError(ValueError):
-    """A robot model, or an input checked against it, is malformed. The message names the field."""
+#: A URDF joint axis shorter than this is not a direction.
+MIN_AXIS_NORM = 1e-9
+_DEFAULT_AXIS = (0.0, 0.0, 1.0)
 
 
 def _finite(value: Any, where: str) -> float:
@@ -67,9 +76,27 @@ class Frame:
         return {k: getattr(self, k) for k in FRAME_FIELDS}
 
 
+def _axis(value: Any, where: str) -> tuple[float, float, float]:
+    """A unit 3-vector from three finite numbers (normalized), naming ``where`` if bad."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 3:
+        raise ModelError(f"{where}: expected three numbers [x, y, z], got {value!r}")
+    vec = np.array([_finite(v, f"{where}[{k}]") for k, v in enumerate(value)])
+    norm = float(np.linalg.norm(vec))
+    if norm < MIN_AXIS_NORM:
+        raise ModelError(f"{where}: the joint axis must not be zero, got {list(vec)}")
+    unit = vec / norm
+    return (float(unit[0]), float(unit[1]), float(unit[2]))
+
+
 @dataclass(frozen=True)
 class Joint:
-    """One revolute joint: ``theta, d, a, alpha, beta`` (degrees, mm), limits in degrees."""
+    """One joint. ``type`` is ``"revolute"`` (reading in degrees) or ``"prismatic"`` (mm).
+
+    DH family: link parameters ``theta, d, a, alpha, beta`` (degrees, mm). URDF: the origin
+    frame ``x, y, z, rx, ry, rz`` (mm, degrees; ``Trans · Rz · Ry · Rx``) and the unit ``axis``
+    in the joint frame; ``name`` keeps the URDF joint's name. Limits ``min, max`` are in the
+    joint's unit (degrees or mm); a prismatic joint needs both.
+    """
 
     theta: float = 0.0
     d: float = 0.0
@@ -78,39 +105,77 @@ class Joint:
     beta: float = 0.0
     min: float | None = None
     max: float | None = None
+    type: str = "revolute"
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    rx: float = 0.0
+    ry: float = 0.0
+    rz: float = 0.0
+    axis: tuple[float, float, float] = _DEFAULT_AXIS
+    name: str | None = None
 
     def __post_init__(self) -> None:
-        for name in JOINT_FIELDS:
+        for name in JOINT_FIELDS + URDF_FIELDS:
             object.__setattr__(self, name, _finite(getattr(self, name), name))
         for name in ("min", "max"):
             value = getattr(self, name)
             if value is not None:
                 object.__setattr__(self, name, _finite(value, name))
+        if self.type not in JOINT_TYPES:
+            raise ModelError(f"type: expected one of {list(JOINT_TYPES)}, got {self.type!r}")
+        object.__setattr__(self, "axis", _axis(self.axis, "axis"))
+        if self.name is not None and not isinstance(self.name, str):
+            raise ModelError(f"name: expected a string, got {self.name!r}")
         if self.min is not None and self.max is not None and self.min > self.max:
             raise ModelError(f"joint limits: min ({self.min}) is greater than max ({self.max})")
+        if self.prismatic and (self.min is None or self.max is None):
+            raise ModelError("min: a prismatic joint needs both limits, min and max (mm)")
+
+    @property
+    def prismatic(self) -> bool:
+        """True when the joint translates (reading in mm)."""
+        return self.type == "prismatic"
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "joint") -> Joint:
-        """Build from ``{"theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}``."""
+        """Build from ``{"type"?, "theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}`` or,
+        for URDF joints, ``{"type"?, "name"?, "x", …, "rz", "axis"?, "min"?, "max"?}``."""
         if not isinstance(data, Mapping):
             raise ModelError(f"{where}: expected an object, got {type(data).__name__}")
-        allowed = set(JOINT_FIELDS) | {"min", "max"}
+        allowed = set(JOINT_FIELDS) | set(URDF_FIELDS) | {"min", "max", "type", "axis", "name"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ModelError(f"{where}: unknown field(s) {unknown}; expected {sorted(allowed)}")
         values: dict[str, Any] = {}
         for k, v in data.items():
-            if k in ("min", "max") and v is None:
+            if k in ("min", "max", "name", "axis") and v is None:
                 continue
-            values[k] = _finite(v, f"{where}.{k}")
+            if k == "type":
+                values[k] = v
+            elif k == "name":
+                values[k] = v if isinstance(v, str) else str(v)
+            elif k == "axis":
+                values[k] = _axis(v, f"{where}.axis")
+            else:
+                values[k] = _finite(v, f"{where}.{k}")
         try:
             return cls(**values)
         except ModelError as exc:
             raise ModelError(f"{where}: {exc}") from None
 
-    def to_dict(self) -> dict[str, float | None]:
-        """Joint fields in degrees and mm; limits only when set."""
-        out: dict[str, float | None] = {k: getattr(self, k) for k in JOINT_FIELDS}
+    def to_dict(self, convention: str = "dh_hayati") -> dict[str, Any]:
+        """The API's Joint shape for ``convention`` (degrees and mm); limits only when set."""
+        out: dict[str, Any] = {"type": self.type}
+        if convention == "urdf":
+            if self.name is not None:
+                out["name"] = self.name
+            out.update({k: getattr(self, k) for k in URDF_FIELDS})
+            out["axis"] = list(self.axis)
+        else:
+            out.update({k: getattr(self, k) for k in JOINT_FIELDS})
+            if self.name is not None:
+                out["name"] = self.name
         if self.min is not None:
             out["min"] = self.min
         if self.max is not None:
@@ -119,14 +184,28 @@ class Joint:
 
 
 @dataclass(frozen=True)
+class UrdfSource:
+    """Where a URDF robot came from: the document (kept whole, for export) and the chain's ends."""
+
+    document: str
+    base_link: str
+    tip_link: str
+
+
+@dataclass(frozen=True)
 class RobotModel:
-    """A serial revolute robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool`` (CONVENTIONS.md)."""
+    """A serial robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool`` (CONVENTIONS.md).
+
+    ``urdf`` is set for robots imported from a URDF (convention ``urdf``): the document and the
+    chain's ``base_link``/``tip_link``, kept for export (:mod:`core.urdf`).
+    """
 
     name: str
     convention: str
     joints: tuple[Joint, ...]
     base: Frame = field(default_factory=Frame)
     tool: Frame = field(default_factory=Frame)
+    urdf: UrdfSource | None = None
 
     def __post_init__(self) -> None:
         if self.convention not in CONVENTIONS:
@@ -140,10 +219,30 @@ class RobotModel:
         for i, joint in enumerate(self.joints):
             if not isinstance(joint, Joint):
                 raise ModelError(f"joints[{i}]: expected a Joint, got {type(joint).__name__}")
-            if self.convention == "mdh" and joint.beta != 0.0:
-                raise ModelError(
-                    f"joints[{i}].beta: must be 0 in the 'mdh' convention, got {joint.beta}"
-                )
+            self._check_joint_family(i, joint)
+        if self.urdf is not None and self.convention != "urdf":
+            raise ModelError(
+                f"urdf: a URDF document belongs to a 'urdf' robot, not {self.convention!r}"
+            )
+
+    def _check_joint_family(self, i: int, joint: Joint) -> None:
+        """Only the fields of this convention may be set (the others keep their defaults)."""
+        if self.convention in ("mdh", "dh") and joint.beta != 0.0:
+            raise ModelError(
+                f"joints[{i}].beta: must be 0 in the {self.convention!r} convention, got "
+                f"{joint.beta}"
+            )
+        if self.convention == "urdf":
+            foreign = [k for k in JOINT_FIELDS if getattr(joint, k) != 0.0]
+        else:
+            foreign = [k for k in URDF_FIELDS if getattr(joint, k) != 0.0]
+            if joint.axis != _DEFAULT_AXIS:
+                foreign.append("axis")
+        if foreign:
+            raise ModelError(
+                f"joints[{i}].{foreign[0]}: not a field of a {self.convention!r} joint (DH "
+                f"conventions use {list(JOINT_FIELDS)}, 'urdf' {list(URDF_FIELDS) + ['axis']})"
+            )
 
     # ------------------------------------------------------------------ construction and I/O
     @classmethod
@@ -154,23 +253,36 @@ class RobotModel:
         joints = data.get("joints")
         if not isinstance(joints, Sequence) or isinstance(joints, str):
             raise ModelError("joints: expected a list of joints")
+        source = None
+        if data.get("urdf") is not None:
+            texts = {k: data.get(k) for k in ("urdf", "base_link", "tip_link")}
+            for key, text in texts.items():
+                if not isinstance(text, str):
+                    raise ModelError(f"{key}: expected a string, got {text!r}")
+            source = UrdfSource(texts["urdf"], texts["base_link"], texts["tip_link"])
         return cls(
             name=str(data.get("name", "robot")),
             convention=str(data.get("convention", "")),
             joints=tuple(Joint.from_dict(j, f"joints[{i}]") for i, j in enumerate(joints)),
             base=Frame.from_dict(data.get("base"), "base"),
             tool=Frame.from_dict(data.get("tool"), "tool"),
+            urdf=source,
         )
 
     def to_dict(self) -> dict[str, Any]:
         """The API's ``Robot`` shape (mm, degrees)."""
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "convention": self.convention,
-            "joints": [j.to_dict() for j in self.joints],
+            "joints": [j.to_dict(self.convention) for j in self.joints],
             "base": self.base.to_dict(),
             "tool": self.tool.to_dict(),
         }
+        if self.urdf is not None:
+            out.update(
+                urdf=self.urdf.document, base_link=self.urdf.base_link, tip_link=self.urdf.tip_link
+            )
+        return out
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -179,7 +291,10 @@ class RobotModel:
         return len(self.joints)
 
     def joint_fields(self) -> tuple[str, ...]:
-        """The geometric joint parameters of this convention (``beta`` only in ``dh_hayati``)."""
+        """The geometric joint parameters of this convention (``beta`` only in ``dh_hayati``;
+        a URDF joint's origin frame ``x … rz``)."""
+        if self.convention == "urdf":
+            return URDF_FIELDS
         return JOINT_FIELDS if self.convention == "dh_hayati" else JOINT_FIELDS[:4]
 
     def parameter_names(self) -> list[str]:
@@ -251,14 +366,29 @@ class RobotModel:
         return math.radians(value) if key in ANGLE_FIELDS else float(value)
 
     # ------------------------------------------------------------------ joint readings
+    def prismatic(self) -> np.ndarray:
+        """Shape (n,) bool: which joints translate (readings in mm, not degrees)."""
+        return np.array([j.prismatic for j in self.joints], dtype=bool)
+
+    def joint_scale(self) -> np.ndarray:
+        """Shape (n,): internal units per interface unit of each joint reading (π/180 for a
+        revolute joint, degrees → rad; 1 for a prismatic one, mm)."""
+        return np.where(self.prismatic(), 1.0, math.pi / 180.0)
+
+    def q_internal(self, q: np.ndarray) -> np.ndarray:
+        """Joint readings (N, n) from interface units (degrees / mm) to the engine's (rad / mm)."""
+        return np.asarray(q, dtype=float) * self.joint_scale()
+
     def joint_limits_deg(self) -> np.ndarray:
-        """Joint limits, shape (n, 2), degrees; a missing limit is ±180."""
+        """Joint limits, shape (n, 2), in each joint's unit (degrees; mm for a prismatic joint,
+        which always has both); a missing revolute limit is ±180."""
         lo = [-180.0 if j.min is None else j.min for j in self.joints]
         hi = [180.0 if j.max is None else j.max for j in self.joints]
         return np.column_stack([lo, hi])
 
     def check_q(self, q_deg: Any, where: str = "q") -> np.ndarray:
-        """Coerce joint readings to float64, shape (N, n), degrees; names the problem if bad."""
+        """Coerce joint readings to float64, shape (N, n), degrees (mm for prismatic joints);
+        names the problem if bad."""
         try:
             q = np.asarray(q_deg, dtype=float)
         except (TypeError, ValueError):
@@ -274,7 +404,7 @@ class RobotModel:
         if bad.any():
             pose, joint = (int(v) for v in np.argwhere(bad)[0])
             raise ModelError(
-                f"{where}[{pose}][{joint}]: expected a finite angle, got {q[pose, joint]}"
+                f"{where}[{pose}][{joint}]: expected a finite joint value, got {q[pose, joint]}"
             )
         return q
 

@@ -41,7 +41,7 @@ def test_parameter_names_by_convention():
 @pytest.mark.parametrize(
     "build, field",
     [
-        (lambda: RobotModel("r", "dh", (Joint(),)), "convention"),
+        (lambda: RobotModel("r", "craig", (Joint(),)), "convention"),
         (lambda: RobotModel("r", "mdh", (Joint(beta=1.0),)), "beta"),
         (lambda: RobotModel("r", "mdh", ()), "joints"),
         (lambda: Joint(d=float("nan")), "d"),
