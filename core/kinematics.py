@@ -57,7 +57,7 @@ class ChainWalk:
         return out
 
 
-def _elementary(axis: int, rotation: bool, value: float) -> np.ndarray:
+def elementary_transform(axis: int, rotation: bool, value: float) -> np.ndarray:
     """The constant 4 × 4 elementary transform."""
     out = np.eye(4)
     if rotation:
@@ -95,7 +95,7 @@ def walk_chain(
     axes = np.repeat(np.eye(3)[:, :, None], n, axis=2)  # axes[a, component, pose]
     origin = np.zeros((3, n))
     kept: list[Station] = []
-    n_elements = len(chain.names)
+    n_elements = len(values)
     k = 0
     while k < n_elements:
         members: list[int] = []
@@ -129,7 +129,7 @@ def walk_chain(
             members.append(k)
             local_axis.append(local[:3, a].copy())
             local_origin.append(local[:3, 3].copy())
-            local = local @ _elementary(a, bool(chain.rotation[k]), float(values[k]))
+            local = local @ elementary_transform(a, bool(chain.rotation[k]), float(values[k]))
             k += 1
         if stations:
             kept.append(

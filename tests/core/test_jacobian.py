@@ -4,7 +4,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from core.frames import rotation_error_rad
-from core.jacobian import error_propagation, pose_jacobian
+from core.jacobian import error_propagation, joint_jacobian, pose_jacobian
 from core.kinematics import forward_kinematics
 from core.measurements import KIND_ROWS, KINDS, Noise
 from core.robot import load_example
@@ -79,3 +79,46 @@ def test_unknown_kind_and_parameter_rejected_by_name():
         error_propagation(model, np.zeros((2, 6)), ["x", "w"])
     with pytest.raises(ValueError, match="tool.q"):
         error_propagation(model, np.zeros((2, 6)), "x", ["tool.q"])
+
+
+@given(models(), st.integers(0, 2**31))
+def test_joint_columns_equal_central_differences_in_joint_units(model, seed):
+    # Per rad of a revolute joint, per mm of a prismatic one (readings are degrees / mm).
+    q = joint_readings(model, 3, seed)
+    J, _ = joint_jacobian(model, q)
+    h = 1e-6
+    step = h / model.joint_scale()  # h rad or h mm, in interface units
+    for i in range(model.n_joints):
+        qp, qm = q.copy(), q.copy()
+        qp[:, i] += step[i]
+        qm[:, i] -= step[i]
+        tp, tm = forward_kinematics(model, qp), forward_kinematics(model, qm)
+        num_pos = (tp[:, :3, 3] - tm[:, :3, 3]) / (2 * h)
+        num_ori = rotation_error_rad(tp[:, :3, :3], tm[:, :3, :3]) / (2 * h)
+        scale = max(1.0, float(np.abs(J).max()))
+        assert np.abs(J[:, :3, i] - num_pos).max() / scale < 1e-6
+        assert np.abs(J[:, 3:, i] - num_ori).max() / scale < 1e-6
+
+
+@given(models(conventions=("dh", "dh_hayati", "mdh")), st.integers(0, 2**31))
+def test_prismatic_joint_column_is_its_d_column(model, seed):
+    # A prismatic reading adds to d: its joint column equals the j{i}.d parameter column.
+    q = joint_readings(model, 3, seed)
+    J, _ = joint_jacobian(model, q)
+    for i in np.flatnonzero(model.prismatic()):
+        P, _ = pose_jacobian(model, q, [f"j{i + 1}.d"])
+        np.testing.assert_allclose(J[:, :, i], P[:, :, 0], atol=1e-9)
+
+
+def test_urdf_parameter_columns_are_the_rpy_angles_themselves():
+    # j2.ry of the iiwa is 0 between rx = 90° and rz = 180°: the column is the derivative with
+    # respect to that written number (a constant alignment element has no column).
+    from core.urdf import load_urdf_file
+
+    model = load_urdf_file("core/data/iiwa14.urdf")
+    q = joint_readings(model, 4, 5)
+    names = ["j2.rx", "j2.ry", "j2.rz", "j5.ry", "j3.y"]
+    J, _ = pose_jacobian(model, q, names)
+    num = numeric_blocks(model, q)
+    cols = [model.parameter_names().index(n) for n in names]
+    np.testing.assert_allclose(J, num[:, :, cols], atol=1e-5)

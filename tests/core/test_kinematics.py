@@ -4,7 +4,7 @@ from hypothesis import strategies as st
 
 from core.frames import transform_from_frame
 from core.kinematics import forward_kinematics, tcp_frames
-from core.robot import load_example
+from core.robot import Joint, RobotModel, load_example
 from tests.core.strategies import joint_readings, models
 
 
@@ -35,7 +35,8 @@ def test_puma_mdh_at_zero_is_craigs_textbook_position():
 
 
 def _reference_fk(model, q):
-    """Product of 4 × 4 matrices, one pose at a time, written straight from CONVENTIONS.md."""
+    """Product of 4 × 4 matrices, one pose at a time, written straight from CONVENTIONS.md
+    (a URDF joint's motion about / along its axis by Rodrigues' formula)."""
 
     def rot(axis, deg):
         f = np.zeros(6)
@@ -47,18 +48,27 @@ def _reference_fk(model, q):
         f["xyz".index(axis)] = v
         return transform_from_frame(f)
 
+    def motion(u, joint, qi):
+        out = np.eye(4)
+        if joint.prismatic:
+            out[:3, 3] = np.asarray(u) * qi
+            return out
+        k = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+        t = np.radians(qi)
+        out[:3, :3] = np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
+        return out
+
     out = transform_from_frame(np.array(list(model.base.to_dict().values())))
     for j, qi in zip(model.joints, q, strict=True):
-        if model.convention == "dh_hayati":
-            parts = [
-                rot("z", qi + j.theta),
-                trans("z", j.d),
-                trans("x", j.a),
-                rot("x", j.alpha),
-                rot("y", j.beta),
-            ]
+        th, d = (j.theta, j.d + qi) if j.prismatic else (j.theta + qi, j.d)
+        if model.convention in ("dh_hayati", "dh"):
+            parts = [rot("z", th), trans("z", d), trans("x", j.a), rot("x", j.alpha)]
+            parts += [rot("y", j.beta)]
+        elif model.convention == "mdh":
+            parts = [rot("x", j.alpha), trans("x", j.a), rot("z", th), trans("z", d)]
         else:
-            parts = [rot("x", j.alpha), trans("x", j.a), rot("z", qi + j.theta), trans("z", j.d)]
+            origin = transform_from_frame(np.array([j.x, j.y, j.z, j.rx, j.ry, j.rz]))
+            parts = [origin, motion(j.axis, j, qi)]
         for p in parts:
             out = out @ p
     return out @ transform_from_frame(np.array(list(model.tool.to_dict().values())))
@@ -78,3 +88,21 @@ def test_tcp_frames_reproduce_transforms():
     np.testing.assert_allclose(
         transform_from_frame(tcp_frames(model, q)), forward_kinematics(model, q), atol=1e-9
     )
+
+
+@given(models(conventions=("dh",)), st.integers(0, 2**31))
+def test_standard_dh_is_hayati_with_zero_beta(model, seed):
+    q = joint_readings(model, 4, seed)
+    hayati = RobotModel.from_dict({**model.to_dict(), "convention": "dh_hayati"})
+    np.testing.assert_allclose(forward_kinematics(model, q), forward_kinematics(hayati, q))
+    assert "j1.beta" not in model.parameter_names()
+
+
+def test_prismatic_reading_adds_to_d_in_mm():
+    joint = Joint(theta=30, d=100, a=50, alpha=-90, type="prismatic", min=0, max=500)
+    for convention in ("dh", "dh_hayati", "mdh"):
+        moving = RobotModel("p", convention, (joint,))
+        fixed = RobotModel("p", convention, (Joint(theta=30, d=100 + 123.0, a=50, alpha=-90),))
+        np.testing.assert_allclose(
+            forward_kinematics(moving, [[123.0]]), forward_kinematics(fixed, [[0.0]]), atol=1e-12
+        )
