@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.frames import rpy_rad_from_matrix
 from core.robot import Joint, RobotModel
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
@@ -122,34 +121,26 @@ def _urdf_joint(chain: _Builder, i: int, joint: Joint) -> None:
     """URDF joint i: its origin ``Trans · Rz · Ry · Rx`` (six parameters), then the motion.
 
     A motion about / along a coordinate axis is one joint element. Any other unit axis u is
-    lowered as ``C · M_z(q) · Cᵀ`` with C a constant rotation taking z to u (three constant
-    elementary rotations each side): the motion about / along u, at no cost per pose, since
-    constant elements fold into the transforms between joints.
+    lowered as ``C · M_z(q) · Cᵀ`` with ``C = Rz(azimuth) · Ry(polar)`` taking z to u (two
+    constant elementary rotations each side): the motion about / along u, at no cost per pose,
+    since constant elements fold into the transforms between joints.
     """
     for key, kind in _FRAME_ETS:
         chain.add(f"j{i + 1}.{key}", kind)
     motion = "r" if joint.type == "revolute" else "t"
     u = np.array(joint.axis)
     for a, name in enumerate("xyz"):
-        if abs(u[a] - 1.0) <= AXIS_TOLERANCE:
+        if np.abs(u - np.eye(3)[a]).max() <= AXIS_TOLERANCE:
             chain.add(None, motion + name, i)
             return
-    rx, ry, rz = rpy_rad_from_matrix(_rotation_z_to(u))
-    chain.add(None, "rz", constant=float(rz))
-    chain.add(None, "ry", constant=float(ry))
-    chain.add(None, "rx", constant=float(rx))
+    # C = Rz(azimuth) · Ry(polar) takes z to u = (sin p cos a, sin p sin a, cos p) exactly.
+    polar = float(np.arctan2(np.hypot(u[0], u[1]), u[2]))
+    azimuth = float(np.arctan2(u[1], u[0]))
+    chain.add(None, "rz", constant=azimuth)
+    chain.add(None, "ry", constant=polar)
     chain.add(None, motion + "z", i)
-    chain.add(None, "rx", constant=-float(rx))
-    chain.add(None, "ry", constant=-float(ry))
-    chain.add(None, "rz", constant=-float(rz))
-
-
-def _rotation_z_to(u: np.ndarray) -> np.ndarray:
-    """A rotation matrix whose third column is the unit vector ``u``."""
-    helper = np.eye(3)[int(np.argmin(np.abs(u)))]
-    x = np.cross(helper, u)
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(u, x), u])
+    chain.add(None, "ry", constant=-polar)
+    chain.add(None, "rz", constant=-azimuth)
 
 
 def compile_chain(model: RobotModel) -> Chain:

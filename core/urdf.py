@@ -35,7 +35,7 @@ from core.chain import compile_chain
 from core.errors import ModelError
 from core.frames import frame_from_transform, transform_from_frame
 from core.kinematics import elementary_transform
-from core.robot import Frame, Joint, RobotModel, UrdfSource
+from core.robot import MIN_AXIS_NORM, Frame, Joint, RobotModel, UrdfSource
 
 #: Largest URDF document accepted, bytes (kinematic URDFs are a few kB; meshes live elsewhere).
 MAX_URDF_BYTES = 2_000_000
@@ -141,18 +141,28 @@ def _read_joints(root: etree._Element) -> tuple[set[str], dict[str, _UrdfJoint]]
     for k, element in enumerate(root.findall("link")):
         if not element.get("name"):
             raise _error(f"<link> number {k + 1} has no name")
-    raw: dict[str, etree._Element] = {}
+    # What yourdfpy would stumble over (or read as NaN) is checked first, naming the joint.
+    numbers: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for k, element in enumerate(root.findall("joint")):
         name = element.get("name")
         if not name:
             raise _error(f"<joint> number {k + 1} has no name")
-        if name in raw:
+        if name in numbers:
             raise _error(f"joint {name!r} is defined twice")
         for tag in ("parent", "child"):
             sub = element.find(tag)
             if sub is None or not sub.get("link"):
                 raise _error(f"joint {name!r}: <{tag} link=...> is missing")
-        raw[name] = element
+        where = f"joint {name!r}"
+        origin = _attributes(element.find("origin"))
+        xyz = _numbers(origin.get("xyz"), 3, f"{where} origin xyz", "0 0 0")
+        rpy = _numbers(origin.get("rpy"), 3, f"{where} origin rpy", "0 0 0")
+        # URDF's default axis is x (the spec; yourdfpy agrees).
+        axis_xyz = _attributes(element.find("axis")).get("xyz")
+        axis = _numbers(axis_xyz, 3, f"{where} axis", "1 0 0")
+        if np.linalg.norm(axis) < MIN_AXIS_NORM:
+            raise _error(f"{where} axis: must not be zero, got {axis_xyz!r}")
+        numbers[name] = (np.concatenate([xyz * MM_PER_M, np.degrees(rpy)]), axis)
     try:
         parsed = yourdfpy.URDF.load(
             io.BytesIO(etree.tostring(root)),
@@ -171,19 +181,14 @@ def _read_joints(root: etree._Element) -> tuple[set[str], dict[str, _UrdfJoint]]
     joints: dict[str, _UrdfJoint] = {}
     for j in parsed.robot.joints:
         where = f"joint {j.name!r}"
-        origin = _attributes(raw[j.name].find("origin"))
-        xyz = _numbers(origin.get("xyz"), 3, f"{where} origin xyz", "0 0 0")
-        rpy = _numbers(origin.get("rpy"), 3, f"{where} origin rpy", "0 0 0")
-        # URDF's default axis is x (the spec; yourdfpy agrees).
-        axis_xyz = _attributes(raw[j.name].find("axis")).get("xyz")
-        axis = _numbers(axis_xyz, 3, f"{where} axis", "1 0 0")
+        frame, axis = numbers[j.name]
         limit = j.limit
         joints[j.name] = _UrdfJoint(
             name=j.name,
             type=str(j.type),
             parent=j.parent,
             child=j.child,
-            frame=np.concatenate([xyz * MM_PER_M, np.degrees(rpy)]),
+            frame=frame,
             axis=axis,
             lower=None if limit is None else _finite_or_none(limit.lower, f"{where} limit lower"),
             upper=None if limit is None else _finite_or_none(limit.upper, f"{where} limit upper"),
@@ -461,8 +466,8 @@ def _generated_document(model: RobotModel) -> str:
             etree.SubElement(
                 element,
                 "limit",
-                lower=repr(lo * scale),
-                upper=repr(hi * scale),
+                lower=repr(float(lo * scale)),
+                upper=repr(float(hi * scale)),
                 effort="0",
                 velocity="0",
             )
