@@ -174,8 +174,6 @@ class Joint:
             out["axis"] = list(self.axis)
         else:
             out.update({k: getattr(self, k) for k in JOINT_FIELDS})
-            if self.name is not None:
-                out["name"] = self.name
         if self.min is not None:
             out["min"] = self.min
         if self.max is not None:
@@ -419,10 +417,26 @@ def example_names() -> list[str]:
     return sorted(_examples())
 
 
+#: Fixed random errors of the simulated 'real' variant of a URDF example (σ per parameter).
+URDF_EXAMPLE_ERRORS = {"mm": 0.5, "deg": 0.1}
+
+
+def _with_fixed_errors(model: RobotModel, seed: int) -> RobotModel:
+    """``model`` with reproducible random errors on every parameter (URDF_EXAMPLE_ERRORS)."""
+    rng = np.random.default_rng(seed)
+    names = model.parameter_names()
+    angular = np.array([n.split(".", 1)[1] in ANGLE_FIELDS for n in names])
+    sigma = np.where(angular, math.radians(URDF_EXAMPLE_ERRORS["deg"]), URDF_EXAMPLE_ERRORS["mm"])
+    values = model.parameter_vector(names) + sigma * rng.standard_normal(len(names))
+    return model.with_parameters(names, values)
+
+
 def load_example(name: str = "seed", variant: str = "nominal") -> RobotModel:
     """A built-in example robot: ``variant`` is ``"nominal"`` or ``"real"`` (the simulated truth).
 
     ``"seed"`` is the seed paper's robot with an axial-offset wrist (Table 1, CONVENTIONS.md).
+    URDF examples (``ur10_urdf``, ``puma560_track``, ``iiwa14``) are read from their shipped
+    documents; their 'real' variant has fixed random errors (URDF_EXAMPLE_ERRORS).
     """
     examples = _examples()
     if name not in examples:
@@ -431,4 +445,16 @@ def load_example(name: str = "seed", variant: str = "nominal") -> RobotModel:
         )
     if variant not in ("nominal", "real"):
         raise ModelError(f"variant: expected 'nominal' or 'real', got {variant!r}")
-    return RobotModel.from_dict(examples[name][variant])
+    entry = examples[name]
+    if "urdf" in entry:
+        from core.urdf import robot_from_urdf  # core.urdf builds on this module
+
+        document = resources.files("core.data").joinpath(entry["urdf"]).read_text("utf-8")
+        model = robot_from_urdf(
+            document,
+            name=f"{name}-{variant}",
+            tip_link=entry.get("tip_link"),
+            tool=Frame.from_dict(entry.get("tool"), "tool"),
+        )
+        return _with_fixed_errors(model, entry["real_seed"]) if variant == "real" else model
+    return RobotModel.from_dict(entry[variant])
