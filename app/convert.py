@@ -13,15 +13,26 @@ from app.schemas.common import Noise, Pose, Robot
 from core.identifiability import Dependency
 from core.measurements import Noise as CoreNoise
 from core.observability import Indices
+from core.robot import Frame as CoreFrame
 from core.robot import RobotModel
+from core.urdf import robot_from_urdf
 
 
 def robot_model(
     robot: Robot | dict[str, Any], where: Sequence[str | int] = ("robot",)
 ) -> RobotModel:
-    """A core model from the API's Robot shape; problems → 422 at ``where``."""
+    """A core model from the API's Robot shape, or imported from ``{"urdf", "base_link"?,
+    "tip_link"?, "tool"?, "name"?}`` when it has no joints; problems → 422 at ``where``."""
     data = robot.model_dump(exclude_none=True) if isinstance(robot, Robot) else robot
     with at(*where):
+        if data.get("joints") is None and data.get("urdf") is not None:
+            return robot_from_urdf(
+                data["urdf"],
+                name=data.get("name"),
+                base_link=data.get("base_link"),
+                tip_link=data.get("tip_link"),
+                tool=CoreFrame.from_dict(data.get("tool"), "tool"),
+            )
         return RobotModel.from_dict(data)
 
 

@@ -350,7 +350,7 @@ def load_urdf_file(path: str | Path, **kwargs: object) -> RobotModel:
 # ---------------------------------------------------------------------------------- export
 def _fmt(values: np.ndarray) -> str:
     """Numbers as URDF attribute text, exact (shortest repr that reads back the same)."""
-    return " ".join(repr(float(v)) for v in values)
+    return " ".join(repr(float(v) + 0.0) for v in values)  # + 0.0: no "-0.0"
 
 
 def _set_origin(element: etree._Element, frame: np.ndarray) -> None:
@@ -380,12 +380,21 @@ def _unique(root: etree._Element, name: str, tag: str) -> str:
 def _add_fixed(root: etree._Element, parent: str, child: str, transform: np.ndarray) -> None:
     """Append link ``child`` and the fixed joint ``{child}_joint`` from ``parent`` to it."""
     child = _unique(root, child, "link")
-    etree.SubElement(root, "link", name=child)
+    _newline(etree.SubElement(root, "link", name=child))
     joint = etree.SubElement(root, "joint", name=_unique(root, f"{child}_joint", "joint"))
+    _newline(joint)
     joint.set("type", "fixed")
     etree.SubElement(joint, "parent", link=parent)
     etree.SubElement(joint, "child", link=child)
     _set_origin(joint, frame_from_transform(transform))
+
+
+def _newline(element: etree._Element) -> None:
+    """One added element per line (the document's own layout is left as it was)."""
+    previous = element.getprevious()
+    if previous is not None and "\n" not in (previous.tail or ""):
+        previous.tail = "\n"
+    element.tail = "\n"
 
 
 def _add_observa_frames(
@@ -396,8 +405,8 @@ def _add_observa_frames(
     _add_fixed(root, tip_link, TCP_LINK, tool)
 
 
-def _serialize(root: etree._Element) -> str:
-    return etree.tostring(root, encoding="unicode", pretty_print=False) + "\n"
+def _serialize(root: etree._Element, pretty: bool = False) -> str:
+    return etree.tostring(root, encoding="unicode", pretty_print=pretty) + "\n"
 
 
 def _patched_document(model: RobotModel) -> str:
@@ -474,7 +483,7 @@ def _generated_document(model: RobotModel) -> str:
         pending = np.eye(4)
         parent = child
     _add_observa_frames(root, "base_link", parent, base, pending)
-    return _serialize(root)
+    return _serialize(root, pretty=True)
 
 
 def urdf_from_robot(model: RobotModel) -> str:

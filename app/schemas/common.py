@@ -70,33 +70,81 @@ class Frame(Strict):
     rz: Number = Field(0.0, description="Yaw about z, degrees (applied last).")
 
 
-class Joint(Strict):
-    """One revolute joint's link parameters (CONVENTIONS.md link conventions)."""
+JointType = Literal["revolute", "prismatic"]
 
+
+class Joint(Strict):
+    """One joint's link parameters in a DH convention (CONVENTIONS.md link conventions)."""
+
+    type: JointType = Field(
+        "revolute",
+        description="'revolute' (reading q in degrees) or 'prismatic' (q in mm, added to d).",
+    )
     theta: Number = Field(0.0, description="Joint angle offset θ, degrees.")
     d: Number = Field(0.0, description="Link offset d along z, mm.")
     a: Number = Field(0.0, description="Link length a along x, mm (mdh: Craig's a_{i-1}).")
     alpha: Number = Field(0.0, description="Link twist α about x, degrees (mdh: α_{i-1}).")
-    beta: Number = Field(0.0, description="Hayati twist β about y, degrees (0 in mdh).")
-    min: Number | None = Field(None, description="Lower joint limit, degrees (default −180).")
-    max: Number | None = Field(None, description="Upper joint limit, degrees (default 180).")
+    beta: Number = Field(0.0, description="Hayati twist β about y, degrees (0 in mdh and dh).")
+    min: Number | None = Field(
+        None, description="Lower joint limit, degrees (default −180); mm, required, if prismatic."
+    )
+    max: Number | None = Field(
+        None, description="Upper joint limit, degrees (default 180); mm, required, if prismatic."
+    )
+
+
+class UrdfJoint(Strict):
+    """One movable joint of a ``urdf`` robot: its origin frame, then the motion about / along
+    its axis (CONVENTIONS.md ``urdf``); error parameters ``j{i}.x … j{i}.rz``."""
+
+    type: JointType = Field("revolute", description="'revolute' (degrees) or 'prismatic' (mm).")
+    name: str | None = Field(None, max_length=200, description="The URDF joint's name.")
+    x: Number = Field(0.0, description="Origin x, mm (URDF origin xyz, in the parent frame).")
+    y: Number = Field(0.0, description="Origin y, mm.")
+    z: Number = Field(0.0, description="Origin z, mm.")
+    rx: Number = Field(0.0, description="Origin roll, degrees (URDF rpy; applied first).")
+    ry: Number = Field(0.0, description="Origin pitch, degrees.")
+    rz: Number = Field(0.0, description="Origin yaw, degrees (applied last).")
+    axis: list[Number] = Field(
+        default_factory=lambda: [0.0, 0.0, 1.0],
+        min_length=3,
+        max_length=3,
+        description="The joint axis in the joint frame (normalized).",
+    )
+    min: Number | None = Field(None, description="Lower limit, degrees (mm if prismatic).")
+    max: Number | None = Field(None, description="Upper limit, degrees (mm if prismatic).")
 
 
 class Robot(Strict):
-    """A serial revolute robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool``."""
+    """A serial robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool``."""
 
     model_config = with_example(seed_robot)
 
     name: str = Field("robot", max_length=200, description="A label for people.")
-    convention: Literal["dh_hayati", "mdh"] = Field(
-        description="Link convention: 'dh_hayati' (DH with Hayati's β) or 'mdh' (Craig's"
-        " modified DH)."
+    convention: Literal["dh_hayati", "mdh", "dh", "urdf"] = Field(
+        description="Link convention: 'dh_hayati' (DH with Hayati's β), 'mdh' (Craig's"
+        " modified DH), 'dh' (standard DH as vendors publish it) or 'urdf' (joint origins and"
+        " axes, e.g. imported with POST /v1/robots {'urdf': ...})."
     )
-    joints: list[Joint] = Field(
-        min_length=1, max_length=32, description="Joints from the base outwards."
+    joints: list[Joint | UrdfJoint] = Field(
+        min_length=1,
+        max_length=32,
+        description="Joints from the base outwards (Joint for DH conventions, UrdfJoint for"
+        " 'urdf').",
     )
     base: Frame = Field(default_factory=Frame, description="Base frame in the measurement frame.")
     tool: Frame = Field(default_factory=Frame, description="TCP frame in the last link frame.")
+    urdf: str | None = Field(
+        None,
+        description="'urdf' robots: the URDF document the robot came from (kept for export;"
+        " at most 2 MB).",
+    )
+    base_link: str | None = Field(
+        None, max_length=200, description="'urdf' robots: the link the chain starts at."
+    )
+    tip_link: str | None = Field(
+        None, max_length=200, description="'urdf' robots: the link the chain ends at."
+    )
 
 
 class RobotRef(Strict):
