@@ -1,4 +1,5 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn) and ``observa study`` (:mod:`app.study`)."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`) and
+``observa urdf FILE`` (a URDF's serial chain as the API's Robot JSON, :mod:`core.urdf`)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,25 @@ def _serve(args: argparse.Namespace) -> int:
         workers=None if args.reload else args.workers,
         log_level=args.log_level,
     )
+    return 0
+
+
+def _urdf(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from core.errors import InputError
+    from core.urdf import load_urdf_file
+
+    try:
+        model = load_urdf_file(args.file, base_link=args.base_link, tip_link=args.tip_link)
+    except (OSError, InputError) as exc:
+        print(f"observa urdf: {exc}", file=sys.stderr)
+        return 2
+    robot = model.to_dict()
+    if not args.with_document:
+        robot.pop("urdf", None)
+    print(json.dumps(robot, indent=1))
     return 0
 
 
@@ -43,6 +63,18 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["critical", "error", "warning", "info", "debug", "trace"],
     )
     serve.set_defaults(handler=_serve)
+    urdf = commands.add_parser(
+        "urdf",
+        help="print a URDF's serial chain as the API's Robot JSON (urdf convention)",
+        description="Read FILE (a URDF) and print the robot Observa calibrates: the chain from "
+        "--base-link (default: the root) to --tip-link (default: the one leaf), fixed joints "
+        "folded in. POST it to /v1/robots with {'urdf': ...} to store it with its document.",
+    )
+    urdf.add_argument("file", help="the URDF file")
+    urdf.add_argument("--base-link", default=None, help="first link of the chain")
+    urdf.add_argument("--tip-link", default=None, help="last link of the chain")
+    urdf.add_argument("--with-document", action="store_true", help="include the document ('urdf')")
+    urdf.set_defaults(handler=_urdf)
     # The study's own options are parsed by app.study (imported only when asked for).
     commands.add_parser(
         "study",

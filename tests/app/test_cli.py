@@ -40,3 +40,18 @@ def test_study_is_delegated(monkeypatch) -> None:
     monkeypatch.setattr(app.study, "run", run)
     assert cli.main(["study", "--subsets", "7"]) == 3
     assert got == {"subsets": 7}
+
+
+def test_urdf_prints_the_chain_as_robot_json(capsys) -> None:
+    import json
+    from pathlib import Path
+
+    from app.cli import main
+
+    data = Path(__file__).resolve().parents[2] / "core" / "data"
+    assert main(["urdf", str(data / "puma560_track.urdf")]) == 0
+    robot = json.loads(capsys.readouterr().out)
+    assert robot["convention"] == "urdf" and robot["joints"][0]["type"] == "prismatic"
+    assert "urdf" not in robot and robot["tip_link"] == "flange"
+    assert main(["urdf", str(data / "ur10.urdf")]) == 2
+    assert "give tip_link" in capsys.readouterr().err
