@@ -1,10 +1,13 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`) and
-``observa urdf FILE`` (a URDF's serial chain as the API's Robot JSON, :mod:`core.urdf`)."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`),
+``observa urdf FILE`` (a URDF's serial chain as the API's Robot JSON, :mod:`core.urdf`),
+``observa --version``."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+
+from app.version import __version__
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -46,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="observa",
         description="Observability-optimal measurement poses and robot calibration.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     serve = commands.add_parser(
         "serve",

@@ -55,3 +55,12 @@ def test_urdf_prints_the_chain_as_robot_json(capsys) -> None:
     assert "urdf" not in robot and robot["tip_link"] == "flange"
     assert main(["urdf", str(data / "ur10.urdf")]) == 2
     assert "give tip_link" in capsys.readouterr().err
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.version import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"observa {__version__}"
