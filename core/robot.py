@@ -21,8 +21,9 @@ from typing import Any, cast
 import numpy as np
 
 from core.errors import ModelError
+from core.vocabulary import CONVENTION_NAMES
 
-CONVENTIONS = ("dh_hayati", "mdh", "dh", "urdf")
+CONVENTIONS = CONVENTION_NAMES  # dh_hayati, mdh, dh, urdf
 #: Conventions whose joints are described by DH link parameters.
 DH_CONVENTIONS = ("dh_hayati", "mdh", "dh")
 JOINT_TYPES = ("revolute", "prismatic")

@@ -34,7 +34,7 @@ RobustLoss = Literal["none", "huber", "cauchy"]
 ROBUST_LOSSES: tuple[str, ...] = get_args(RobustLoss)
 
 #: Link conventions (CONVENTIONS.md).
-Convention = Literal["dh_hayati", "mdh"]
+Convention = Literal["dh_hayati", "mdh", "dh", "urdf"]
 CONVENTION_NAMES: tuple[str, ...] = get_args(Convention)
 
 
