@@ -130,8 +130,11 @@ def _solve(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Batched Levenberg–Marquardt on joint readings (rad / mm inside); returns q (deg / mm),
     errors, iterations."""
-    to_interface = 1.0 / model.joint_scale()
+    # A prismatic joint moves in units of the reach (mm), so that its column weighs like a
+    # revolute one (mm per rad) under the common damping; steps convert back to mm.
     scale = _reach_mm(model)
+    unit = np.where(model.prismatic(), scale, 1.0)
+    to_interface = unit / model.joint_scale()
     orientation = r_t is not None
     q = q0.copy()
     e, pos, ori = _errors(model, q, p_t, r_t, scale)
@@ -152,6 +155,7 @@ def _solve(
         iterations += 1
         idx = np.flatnonzero(active)
         jac, _ = joint_jacobian(model, q[idx], orientation=orientation)
+        jac *= unit
         if orientation:
             jac[:, 3:] *= scale
         jtj = np.einsum("tki,tkj->tij", jac, jac)

@@ -39,6 +39,8 @@ from core.robot import MIN_AXIS_NORM, Frame, Joint, RobotModel, UrdfSource
 
 #: Largest URDF document accepted, bytes (kinematic URDFs are a few kB; meshes live elsewhere).
 MAX_URDF_BYTES = 2_000_000
+#: Largest magnitude of a number in a URDF (m or rad): 1e6 m is the API's 1e9 mm bound.
+MAX_MAGNITUDE = 1e6
 #: URDF lengths are metres, ours mm.
 MM_PER_M = 1000.0
 #: Frames added on export (see the module docstring).
@@ -93,6 +95,8 @@ def _numbers(text: str | None, count: int, where: str, default: str) -> np.ndarr
         raise _error(f"{where}: expected {count} numbers, got {text!r}")
     if not np.all(np.isfinite(values)):
         raise _error(f"{where}: expected finite numbers, got {text!r}")
+    if np.any(np.abs(values) > MAX_MAGNITUDE):
+        raise _error(f"{where}: numbers beyond ±{MAX_MAGNITUDE:g} (m, rad), got {text!r}")
     return values
 
 
@@ -105,6 +109,8 @@ def _finite_or_none(value: object, where: str) -> float | None:
         raise _error(f"{where}: expected a number, got {value!r}") from None
     if not math.isfinite(out):
         raise _error(f"{where}: expected a finite number, got {value!r}")
+    if abs(out) > MAX_MAGNITUDE:
+        raise _error(f"{where}: beyond ±{MAX_MAGNITUDE:g} (m, rad), got {value!r}")
     return out
 
 

@@ -171,3 +171,21 @@ def test_match_position_ignores_orientation_of_commands(calibrated):
         compensate(res.model, np.zeros((1, 3)), match="pose")
     with pytest.raises(CompensationError, match="match: expected"):
         compensate(res.model, np.zeros((1, 3)), match="both")
+
+
+@pytest.mark.parametrize("name", ["puma560_track", "iiwa14"])
+def test_mixed_and_urdf_chains_reach_the_nominal_frames(name):
+    # A prismatic track (mm) and URDF joints: commands corrected so that the 'real' robot goes
+    # where the nominal was commanded; the track reading is never shifted by whole turns.
+    nominal, real = load_example(name), load_example(name, "real")
+    # away from the wrist / elbow singularities at 0 (both arms), the track mid-way
+    prismatic = nominal.prismatic()
+    lo, hi = np.where(prismatic, 500.0, 15.0), np.where(prismatic, 1500.0, 40.0)
+    q = np.random.default_rng(4).uniform(lo, hi, (20, nominal.n_joints))
+    result = compensate(real, q_nominal_deg=q, nominal=nominal)
+    assert result.reachable.all() and result.residual_mm.max() < 1e-3
+    np.testing.assert_allclose(
+        tcp_frames(real, result.q_deg)[:, :3], tcp_frames(nominal, q)[:, :3], atol=1e-3
+    )
+    change = np.abs(result.q_deg - q).max(axis=0)  # a correction, not another branch
+    assert change[~prismatic].max() < 10.0 and np.all(change[prismatic] < 50.0)

@@ -299,3 +299,11 @@ def test_oversized_document_is_refused_before_parsing():
     with pytest.raises(ModelError, match=str(MAX_URDF_BYTES)) as info:
         robot_from_urdf(_doc(*_OK, extra=padding))
     assert info.value.field == "urdf"
+
+
+def test_huge_numbers_are_refused_naming_the_joint():
+    with pytest.raises(ModelError, match="joint 'b' origin xyz"):
+        robot_from_urdf(_doc(_OK[0], _b(xyz="1e300 0 0")))
+    big = _joint("a", "revolute", "l0", "l1", limit=(-1e300, 1e300))
+    with pytest.raises(ModelError, match="joint 'a' limit lower"):
+        robot_from_urdf(_doc(big, _OK[1]))
