@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yourdfpy
 from lxml import etree
 
 from core.chain import compile_chain
@@ -169,6 +168,8 @@ def _read_joints(root: etree._Element) -> tuple[set[str], dict[str, _UrdfJoint]]
         if np.linalg.norm(axis) < MIN_AXIS_NORM:
             raise _error(f"{where} axis: must not be zero, got {axis_xyz!r}")
         numbers[name] = (np.concatenate([xyz * MM_PER_M, np.degrees(rpy)]), axis)
+    import yourdfpy  # imported when a URDF is read: it pulls in trimesh (seconds)
+
     try:
         parsed = yourdfpy.URDF.load(
             io.BytesIO(etree.tostring(root)),

@@ -73,6 +73,11 @@ class Frame(Strict):
 JointType = Literal["revolute", "prismatic"]
 
 
+def _is_none(value: object) -> bool:
+    """Fields only some robots have are left out of answers where they are unset."""
+    return value is None
+
+
 class Joint(Strict):
     """One joint's link parameters in a DH convention (CONVENTIONS.md link conventions)."""
 
@@ -98,7 +103,9 @@ class UrdfJoint(Strict):
     its axis (CONVENTIONS.md ``urdf``); error parameters ``j{i}.x … j{i}.rz``."""
 
     type: JointType = Field("revolute", description="'revolute' (degrees) or 'prismatic' (mm).")
-    name: str | None = Field(None, max_length=200, description="The URDF joint's name.")
+    name: str | None = Field(
+        None, max_length=200, exclude_if=_is_none, description="The URDF joint's name."
+    )
     x: Number = Field(0.0, description="Origin x, mm (URDF origin xyz, in the parent frame).")
     y: Number = Field(0.0, description="Origin y, mm.")
     z: Number = Field(0.0, description="Origin z, mm.")
@@ -136,14 +143,21 @@ class Robot(Strict):
     tool: Frame = Field(default_factory=Frame, description="TCP frame in the last link frame.")
     urdf: str | None = Field(
         None,
+        exclude_if=_is_none,
         description="'urdf' robots: the URDF document the robot came from (kept for export;"
         " at most 2 MB).",
     )
     base_link: str | None = Field(
-        None, max_length=200, description="'urdf' robots: the link the chain starts at."
+        None,
+        max_length=200,
+        exclude_if=_is_none,
+        description="'urdf' robots: the link the chain starts at.",
     )
     tip_link: str | None = Field(
-        None, max_length=200, description="'urdf' robots: the link the chain ends at."
+        None,
+        max_length=200,
+        exclude_if=_is_none,
+        description="'urdf' robots: the link the chain ends at.",
     )
 
 

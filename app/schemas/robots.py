@@ -52,5 +52,7 @@ class StoredRobot(Robot):
     )
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
     joint_names: dict[str, str] | None = Field(
-        None, description="'urdf' robots: j{i} (parameter prefix) → the URDF joint's name."
+        None,
+        exclude_if=lambda value: value is None,
+        description="'urdf' robots: j{i} (parameter prefix) → the URDF joint's name.",
     )
