@@ -254,11 +254,13 @@ class RobotModel:
             raise ModelError("joints: expected a list of joints")
         source = None
         if data.get("urdf") is not None:
-            texts = {k: data.get(k) for k in ("urdf", "base_link", "tip_link")}
-            for key, text in texts.items():
+            texts: list[str] = []
+            for key in ("urdf", "base_link", "tip_link"):
+                text = data.get(key)
                 if not isinstance(text, str):
                     raise ModelError(f"{key}: expected a string, got {text!r}")
-            source = UrdfSource(texts["urdf"], texts["base_link"], texts["tip_link"])
+                texts.append(text)
+            source = UrdfSource(*texts)
         return cls(
             name=str(data.get("name", "robot")),
             convention=str(data.get("convention", "")),

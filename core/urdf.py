@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from lxml import etree
+from lxml import etree  # type: ignore[import-untyped]
 
 from core.chain import compile_chain
 from core.errors import ModelError
@@ -168,7 +168,7 @@ def _read_joints(root: etree._Element) -> tuple[set[str], dict[str, _UrdfJoint]]
         if np.linalg.norm(axis) < MIN_AXIS_NORM:
             raise _error(f"{where} axis: must not be zero, got {axis_xyz!r}")
         numbers[name] = (np.concatenate([xyz * MM_PER_M, np.degrees(rpy)]), axis)
-    import yourdfpy  # imported when a URDF is read: it pulls in trimesh (seconds)
+    import yourdfpy  # type: ignore[import-untyped]  # imported on use: trimesh takes seconds
 
     try:
         parsed = yourdfpy.URDF.load(
@@ -307,7 +307,7 @@ def _joint(j: _UrdfJoint, before: np.ndarray) -> Joint:
         return Joint(
             type=kind,
             name=j.name,
-            axis=tuple(float(v) for v in j.axis),
+            axis=(float(j.axis[0]), float(j.axis[1]), float(j.axis[2])),
             **dict(zip(("x", "y", "z", "rx", "ry", "rz"), (float(v) for v in frame), strict=True)),
             **limits,
         )
@@ -419,6 +419,7 @@ def _serialize(root: etree._Element, pretty: bool = False) -> str:
 def _patched_document(model: RobotModel) -> str:
     """The robot's own document with its movable joints' origins set to the model's."""
     source = model.urdf
+    assert source is not None  # urdf_from_robot's dispatch
     root = _parse_xml(source.document)
     chain = _chain_of(root, source.base_link, source.tip_link)
     if len(chain.movable) != model.n_joints:
