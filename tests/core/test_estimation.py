@@ -304,3 +304,28 @@ def test_residual_jacobian_is_the_derivative_of_the_residuals_for_every_kind():
     scale = np.abs(analytic).max(axis=1, keepdims=True)
     np.testing.assert_allclose(analytic[pos] / scale[pos], numeric[pos] / scale[pos], atol=1e-9)
     np.testing.assert_allclose(analytic[~pos] / scale[~pos], numeric[~pos] / scale[~pos], atol=1e-3)
+
+
+def test_prismatic_dh_chain_is_recovered_from_noise_free_positions():
+    # A 3R arm in standard DH on a vertical prismatic axis (q1 in mm): every error that the
+    # positions see is found again, and the readings are never taken for degrees.
+    from core.robot import Joint, RobotModel
+
+    joints = (
+        Joint(d=400, alpha=-90, type="prismatic", min=0, max=800),
+        Joint(a=350, alpha=0),
+        Joint(a=300, alpha=90),
+        Joint(d=120),
+    )
+    nominal = RobotModel("lift", "dh", joints, tool=Frame(z=50))
+    names = nominal.parameter_names()
+    rng = np.random.default_rng(3)
+    errors = 0.05 * rng.standard_normal(len(names))  # mm, or rad (about 3°)
+    real = nominal.with_parameters(names, nominal.parameter_vector(names) + errors)
+    limits = nominal.joint_limits_deg()
+    q = rng.uniform(limits[:, 0], limits[:, 1], (60, nominal.n_joints))
+    result = calibrate(nominal, simulate_measurements(real, q, "position"))
+    assert result.rms_before_mm > 1.0 and result.rms_after_mm < 1e-6
+    fresh = rng.uniform(limits[:, 0], limits[:, 1], (50, nominal.n_joints))
+    err = tcp_positions(result.model, fresh) - tcp_positions(real, fresh)
+    assert np.abs(err).max() < 1e-5
