@@ -141,6 +141,15 @@ def pose_jacobian(
     return jt.transpose(1, 2, 0), tcp
 
 
+def pose_blocks(
+    model: RobotModel, q: np.ndarray, names: Sequence[str], orientation: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pose_jacobian` for inputs already checked (``q`` (N, n) finite degrees, ``names``
+    valid), so that one call validates its input once: blocks (N, 6 or 3, L), TCP (N, 3)."""
+    jt, tcp = _blocks_t(model, q, names, orientation)
+    return jt.transpose(1, 2, 0), tcp
+
+
 def _pose_jacobian_t(
     model: RobotModel,
     q_deg: np.ndarray,
@@ -148,21 +157,29 @@ def _pose_jacobian_t(
     orientation: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Blocks laid out (L, N, rows), the layout the stacked E is a view of."""
+    q = model.check_q(q_deg)
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
+    return _blocks_t(model, q, names, orientation)
+
+
+def _blocks_t(
+    model: RobotModel, q: np.ndarray, names: Sequence[str], orientation: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_pose_jacobian_t` for inputs already checked (``q`` (N, n) finite degrees,
+    ``names`` valid): the engine's inner loops validate once, at their boundary."""
     chain = compile_chain(model)
     element = chain.element_of()
-    return _element_blocks_t(
-        model, chain, q_deg, np.array([element[name] for name in names], dtype=int), orientation
-    )
+    elements = np.array([element[name] for name in names], dtype=int)
+    return _element_blocks_t(model, chain, q, elements, orientation)
 
 
 def _element_blocks_t(
-    model: RobotModel, chain: Chain, q_deg: np.ndarray, elements: np.ndarray, orientation: bool
+    model: RobotModel, chain: Chain, q: np.ndarray, elements: np.ndarray, orientation: bool
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Columns of chain elements ``elements`` laid out (L, N, rows), and the TCP (N, 3)."""
-    q = model.check_q(q_deg)
+    """Columns of chain elements ``elements`` laid out (L, N, rows), and the TCP (N, 3), for
+    checked readings ``q`` (N, n) (degrees, mm for prismatic joints)."""
     with single_threaded_blas():
         walk = walk_chain(
             chain, model.parameter_vector(chain.names), model.q_internal(q), stations=True
@@ -190,9 +207,34 @@ def joint_jacobian(
         prismatic one (a joint column is its element's column: ``u × (p − o)`` or ``u``).
     tcp_mm : array, shape (N, 3), the TCP positions.
     """
+    q = model.check_q(q_deg)
     chain = compile_chain(model)
-    jt, tcp = _element_blocks_t(model, chain, q_deg, chain.joint_element, orientation)
+    jt, tcp = _element_blocks_t(model, chain, q, chain.joint_element, orientation)
     return jt.transpose(1, 2, 0), tcp
+
+
+def stacked_jacobian(
+    model: RobotModel,
+    q: np.ndarray,
+    names: Sequence[str],
+    row_pose: np.ndarray,
+    row_comp: np.ndarray,
+    sigma: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """E (m, L) of the seed's equations (5)–(6), divided row-wise by ``sigma`` (whitened) when
+    given, and the TCP positions (N, 3), for inputs already checked: ``q`` (N, n) finite
+    degrees, ``names`` valid, ``row_pose``/``row_comp`` from :func:`core.measurements.row_layout`.
+    For loops that re-linearize the same poses (estimation); :func:`error_propagation` is the
+    checking entry point."""
+    orientation = bool(np.any(row_comp >= 3))
+    jt, tcp = _blocks_t(model, q, names, orientation)
+    n_rows = jt.shape[2]
+    flat = jt.reshape(jt.shape[0], jt.shape[1] * n_rows)  # Eᵀ when every pose measures every row
+    if row_pose.size != flat.shape[1]:
+        flat = flat[:, row_pose * n_rows + row_comp]
+    if sigma is not None:
+        flat /= sigma[None, :]
+    return flat.T, tcp  # (m, L), Fortran-ordered: LAPACK's own layout
 
 
 def error_propagation(
@@ -215,16 +257,12 @@ def error_propagation(
     """
     q = model.check_q(q_deg)
     kinds_arr = check_kinds(kinds, q.shape[0])
-    orientation = bool(np.any(kinds_arr == "pose"))
-    jt, tcp = _pose_jacobian_t(model, q, parameters, orientation)
+    checked = (
+        model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
+    )
     row_pose, row_comp = row_layout(kinds_arr)
-    n_rows = jt.shape[2]
-    flat = jt.reshape(jt.shape[0], -1)  # Eᵀ when every pose measures every row
-    if row_pose.size != flat.shape[1]:
-        flat = flat[:, row_pose * n_rows + row_comp]
-    if noise is not None:
-        flat /= noise.row_sigma(row_comp)[None, :]
-    E = flat.T  # (m, L), Fortran-ordered: LAPACK's own layout
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    E, tcp = stacked_jacobian(model, q, checked, row_pose, row_comp, sigma)
     names = tuple(model.parameter_names() if parameters is None else parameters)
     return ErrorPropagation(
         E=E,

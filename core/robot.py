@@ -42,9 +42,9 @@ def _finite(value: Any, where: str) -> float:
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise ModelError(f"{where}: expected a number, got {value!r}") from None
+        raise ModelError(f"expected a number, got {value!r}", field=where) from None
     if not math.isfinite(out):
-        raise ModelError(f"{where}: expected a finite number, got {out}")
+        raise ModelError(f"expected a finite number, got {out}", field=where)
     return out
 
 
@@ -69,7 +69,9 @@ class Frame:
         data = dict(data or {})
         unknown = sorted(set(data) - set(FRAME_FIELDS))
         if unknown:
-            raise ModelError(f"{where}: unknown field(s) {unknown}; expected {list(FRAME_FIELDS)}")
+            raise ModelError(
+                f"unknown field(s) {unknown}; expected {list(FRAME_FIELDS)}", field=where
+            )
         return cls(**{k: _finite(v, f"{where}.{k}") for k, v in data.items()})
 
     def to_dict(self) -> dict[str, float]:
@@ -80,11 +82,11 @@ class Frame:
 def _axis(value: Any, where: str) -> tuple[float, float, float]:
     """A unit 3-vector from three finite numbers (normalized), naming ``where`` if bad."""
     if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 3:
-        raise ModelError(f"{where}: expected three numbers [x, y, z], got {value!r}")
+        raise ModelError(f"expected three numbers [x, y, z], got {value!r}", field=where)
     vec = np.array([_finite(v, f"{where}[{k}]") for k, v in enumerate(value)])
     norm = float(np.linalg.norm(vec))
     if norm < MIN_AXIS_NORM:
-        raise ModelError(f"{where}: the joint axis must not be zero, got {list(vec)}")
+        raise ModelError(f"the joint axis must not be zero, got {list(vec)}", field=where)
     unit = vec / norm
     return (float(unit[0]), float(unit[1]), float(unit[2]))
 
@@ -124,14 +126,18 @@ class Joint:
             if value is not None:
                 object.__setattr__(self, name, _finite(value, name))
         if self.type not in JOINT_TYPES:
-            raise ModelError(f"type: expected one of {list(JOINT_TYPES)}, got {self.type!r}")
+            raise ModelError(
+                f"expected one of {list(JOINT_TYPES)}, got {self.type!r}", field="type"
+            )
         object.__setattr__(self, "axis", _axis(self.axis, "axis"))
         if self.name is not None and not isinstance(self.name, str):
-            raise ModelError(f"name: expected a string, got {self.name!r}")
+            raise ModelError(f"expected a string, got {self.name!r}", field="name")
         if self.min is not None and self.max is not None and self.min > self.max:
-            raise ModelError(f"joint limits: min ({self.min}) is greater than max ({self.max})")
+            raise ModelError(
+                f"joint limits: min ({self.min}) is greater than max ({self.max})", field="min"
+            )
         if self.prismatic and (self.min is None or self.max is None):
-            raise ModelError("min: a prismatic joint needs both limits, min and max (mm)")
+            raise ModelError("a prismatic joint needs both limits, min and max (mm)", field="min")
 
     @property
     def prismatic(self) -> bool:
@@ -143,11 +149,11 @@ class Joint:
         """Build from ``{"type"?, "theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}`` or,
         for URDF joints, ``{"type"?, "name"?, "x", …, "rz", "axis"?, "min"?, "max"?}``."""
         if not isinstance(data, Mapping):
-            raise ModelError(f"{where}: expected an object, got {type(data).__name__}")
+            raise ModelError(f"expected an object, got {type(data).__name__}", field=where)
         allowed = set(JOINT_FIELDS) | set(URDF_FIELDS) | {"min", "max", "type", "axis", "name"}
         unknown = sorted(set(data) - allowed)
         if unknown:
-            raise ModelError(f"{where}: unknown field(s) {unknown}; expected {sorted(allowed)}")
+            raise ModelError(f"unknown field(s) {unknown}; expected {sorted(allowed)}", field=where)
         values: dict[str, Any] = {}
         for k, v in data.items():
             if k in ("min", "max", "name", "axis") and v is None:
@@ -163,7 +169,9 @@ class Joint:
         try:
             return cls(**values)
         except ModelError as exc:
-            raise ModelError(f"{where}: {exc}") from None
+            raise ModelError(
+                exc.message, field=f"{where}.{exc.field}" if exc.field else where
+            ) from None
 
     def to_dict(self, convention: str = "dh_hayati") -> dict[str, Any]:
         """The API's Joint shape for ``convention`` (degrees and mm); limits only when set."""
@@ -209,27 +217,30 @@ class RobotModel:
     def __post_init__(self) -> None:
         if self.convention not in CONVENTIONS:
             raise ModelError(
-                f"convention: unknown convention {self.convention!r}; expected one of "
-                f"{list(CONVENTIONS)}"
+                f"unknown convention {self.convention!r}; expected one of {list(CONVENTIONS)}",
+                field="convention",
             )
         object.__setattr__(self, "joints", tuple(self.joints))
         if len(self.joints) == 0:
-            raise ModelError("joints: a robot needs at least one joint")
+            raise ModelError("a robot needs at least one joint", field="joints")
         for i, joint in enumerate(self.joints):
             if not isinstance(joint, Joint):
-                raise ModelError(f"joints[{i}]: expected a Joint, got {type(joint).__name__}")
+                raise ModelError(
+                    f"expected a Joint, got {type(joint).__name__}", field=f"joints[{i}]"
+                )
             self._check_joint_family(i, joint)
         if self.urdf is not None and self.convention != "urdf":
             raise ModelError(
-                f"urdf: a URDF document belongs to a 'urdf' robot, not {self.convention!r}"
+                f"a URDF document belongs to a 'urdf' robot, not {self.convention!r}",
+                field="urdf",
             )
 
     def _check_joint_family(self, i: int, joint: Joint) -> None:
         """Only the fields of this convention may be set (the others keep their defaults)."""
         if self.convention in ("mdh", "dh") and joint.beta != 0.0:
             raise ModelError(
-                f"joints[{i}].beta: must be 0 in the {self.convention!r} convention, got "
-                f"{joint.beta}"
+                f"must be 0 in the {self.convention!r} convention, got {joint.beta}",
+                field=f"joints[{i}].beta",
             )
         if self.convention == "urdf":
             foreign = [k for k in JOINT_FIELDS if getattr(joint, k) != 0.0]
@@ -239,8 +250,9 @@ class RobotModel:
                 foreign.append("axis")
         if foreign:
             raise ModelError(
-                f"joints[{i}].{foreign[0]}: not a field of a {self.convention!r} joint (DH "
-                f"conventions use {list(JOINT_FIELDS)}, 'urdf' {list(URDF_FIELDS) + ['axis']})"
+                f"not a field of a {self.convention!r} joint (DH conventions use "
+                f"{list(JOINT_FIELDS)}, 'urdf' {list(URDF_FIELDS) + ['axis']})",
+                field=f"joints[{i}].{foreign[0]}",
             )
 
     # ------------------------------------------------------------------ construction and I/O
@@ -248,17 +260,17 @@ class RobotModel:
     def from_dict(cls, data: Mapping[str, Any]) -> RobotModel:
         """Build from the API's ``Robot`` shape (CONVENTIONS.md units)."""
         if not isinstance(data, Mapping):
-            raise ModelError(f"robot: expected an object, got {type(data).__name__}")
+            raise ModelError(f"expected an object, got {type(data).__name__}", field="robot")
         joints = data.get("joints")
         if not isinstance(joints, Sequence) or isinstance(joints, str):
-            raise ModelError("joints: expected a list of joints")
+            raise ModelError("expected a list of joints", field="joints")
         source = None
         if data.get("urdf") is not None:
             texts: list[str] = []
             for key in ("urdf", "base_link", "tip_link"):
                 text = data.get(key)
                 if not isinstance(text, str):
-                    raise ModelError(f"{key}: expected a string, got {text!r}")
+                    raise ModelError(f"expected a string, got {text!r}", field=key)
                 texts.append(text)
             source = UrdfSource(*texts)
         return cls(
@@ -315,7 +327,7 @@ class RobotModel:
         """A copy with ``names`` set to ``values`` (internal units: mm, radians)."""
         values = np.asarray(values, dtype=float)
         if values.shape != (len(names),):
-            raise ModelError(f"values: expected shape ({len(names)},), got {values.shape}")
+            raise ModelError(f"expected shape ({len(names)},), got {values.shape}", field="values")
         joints = [dict(j.__dict__) for j in self.joints]
         base, tool = self.base.to_dict(), self.tool.to_dict()
         for name, value in zip(names, values, strict=True):
@@ -341,12 +353,13 @@ class RobotModel:
         unknown = [n for n in names if n not in known]
         if unknown:
             raise ModelError(
-                f"{where}: unknown parameter name(s) {unknown} for this {self.convention} robot "
-                f"with {self.n_joints} joints (e.g. 'j1.theta', 'tool.x')"
+                f"unknown parameter name(s) {unknown} for this {self.convention} robot "
+                f"with {self.n_joints} joints (e.g. 'j1.theta', 'tool.x')",
+                field=where,
             )
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
-            raise ModelError(f"{where}: parameter name(s) given more than once: {repeated}")
+            raise ModelError(f"parameter name(s) given more than once: {repeated}", field=where)
         return names
 
     def _split(self, name: str) -> tuple[int | str, str]:
@@ -357,7 +370,7 @@ class RobotModel:
             index = int(owner[1:]) - 1
             if 0 <= index < self.n_joints:
                 return index, key
-        raise ModelError(f"parameters: unknown parameter name {name!r}")
+        raise ModelError(f"unknown parameter name {name!r}", field="parameters")
 
     def _get(self, name: str) -> float:
         owner, key = self._split(name)
@@ -392,19 +405,21 @@ class RobotModel:
         try:
             q = np.asarray(q_deg, dtype=float)
         except (TypeError, ValueError):
-            raise ModelError(f"{where}: expected numbers, shape (N, {self.n_joints})") from None
+            raise ModelError(f"expected numbers, shape (N, {self.n_joints})", field=where) from None
         if q.ndim == 1:
             q = q[None, :]
         if q.ndim != 2 or q.shape[1] != self.n_joints:
             raise ModelError(
-                f"{where}: expected {self.n_joints} joint values per pose (the robot has "
-                f"{self.n_joints} joints), got shape {q.shape}"
+                f"expected {self.n_joints} joint values per pose (the robot has "
+                f"{self.n_joints} joints), got shape {q.shape}",
+                field=where,
             )
         bad = ~np.isfinite(q)
         if bad.any():
             pose, joint = (int(v) for v in np.argwhere(bad)[0])
             raise ModelError(
-                f"{where}[{pose}][{joint}]: expected a finite joint value, got {q[pose, joint]}"
+                f"expected a finite joint value, got {q[pose, joint]}",
+                field=f"{where}[{pose}][{joint}]",
             )
         return q
 
@@ -443,10 +458,10 @@ def load_example(name: str = "seed", variant: str = "nominal") -> RobotModel:
     examples = _examples()
     if name not in examples:
         raise ModelError(
-            f"name: unknown example robot {name!r}; expected one of {sorted(examples)}"
+            f"unknown example robot {name!r}; expected one of {sorted(examples)}", field="name"
         )
     if variant not in ("nominal", "real"):
-        raise ModelError(f"variant: expected 'nominal' or 'real', got {variant!r}")
+        raise ModelError(f"expected 'nominal' or 'real', got {variant!r}", field="variant")
     entry = examples[name]
     if "urdf" in entry:
         from core.urdf import robot_from_urdf  # core.urdf builds on this module

@@ -15,6 +15,7 @@ from app.runner import in_thread
 from app.schemas.common import Problem
 from app.schemas.robots import RobotCreate, StoredRobot
 from core.dh_table import dh_table_csv
+from core.errors import InputError as CoreInputError
 from core.robot import RobotModel
 from core.urdf import urdf_from_robot
 
@@ -51,7 +52,7 @@ async def _export(fn: Callable[[RobotModel], str], model: RobotModel, robot_id: 
     """``fn(model)`` off the event loop; a model it cannot export → 422 at the path's id."""
     try:
         return await in_thread(fn, model)
-    except ValueError as exc:
+    except CoreInputError as exc:
         raise InputError(("path", "robot_id"), f"robot {robot_id!r}: {exc}") from exc
 
 

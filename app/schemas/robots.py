@@ -7,6 +7,7 @@ from typing import Any, Literal
 from pydantic import ConfigDict, Field, model_validator
 
 from app.schemas.common import Identifier, Joint, Robot, UrdfJoint, seed_robot, with_example
+from core.vocabulary import Convention
 
 
 def _example() -> dict[str, Any]:
@@ -22,7 +23,7 @@ class RobotCreate(Robot):
 
     model_config = with_example(_example)
 
-    convention: Literal["dh_hayati", "mdh", "dh", "urdf"] | None = Field(  # type: ignore[assignment]
+    convention: Convention | None = Field(  # type: ignore[assignment]
         None, description="Link convention (omit when importing a URDF)."
     )
     joints: list[Joint | UrdfJoint] | None = Field(  # type: ignore[assignment]
