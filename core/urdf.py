@@ -121,7 +121,10 @@ def _parse_xml(document: str | bytes) -> etree._Element:
     """The document's root element, parsed strictly and safely."""
     if not isinstance(document, str | bytes):
         raise _error(f"expected the URDF document as text, got {type(document).__name__}")
-    data = document.encode("utf-8") if isinstance(document, str) else document
+    try:
+        data = document.encode("utf-8") if isinstance(document, str) else document
+    except UnicodeError:
+        raise _error("the document is not valid Unicode text") from None
     if len(data) > MAX_URDF_BYTES:
         raise _error(
             f"the URDF document has {len(data)} bytes, more than the {MAX_URDF_BYTES} accepted "
@@ -338,7 +341,10 @@ def robot_from_urdf(
     root = _parse_xml(document)
     chain = _chain_of(root, base_link, tip_link)
     tool_t = transform_from_frame(np.array(list((tool or Frame()).to_dict().values())))
-    text = document if isinstance(document, str) else document.decode("utf-8")
+    try:
+        text = document if isinstance(document, str) else document.decode("utf-8")
+    except UnicodeError:
+        raise _error("the document must be UTF-8 text (it is kept for export)") from None
     return RobotModel(
         name=name or root.get("name") or "robot",
         convention="urdf",

@@ -307,3 +307,11 @@ def test_huge_numbers_are_refused_naming_the_joint():
     big = _joint("a", "revolute", "l0", "l1", limit=(-1e300, 1e300))
     with pytest.raises(ModelError, match="joint 'a' limit lower"):
         robot_from_urdf(_doc(big, _OK[1]))
+
+
+def test_text_that_is_not_unicode_or_utf8_is_refused():
+    with pytest.raises(ModelError, match="Unicode"):
+        robot_from_urdf(_doc(*_OK).replace('name="t"', 'name="\ud800"'))
+    latin = '<?xml version="1.0" encoding="ISO-8859-1"?>' + _doc(*_OK).replace('name="t"', 'name="é"')
+    with pytest.raises(ModelError, match="UTF-8"):
+        robot_from_urdf(latin.replace('<?xml version="1.0"?>', "").encode("latin-1"))
