@@ -65,7 +65,9 @@ class Measurement(Strict):
     """One measurement: joint readings, what was measured, and the measured value."""
 
     id: PoseId | None = Field(None, description="Measurement id (default: its index).")
-    q: list[Number] = Field(min_length=1, max_length=32, description="Joint readings, degrees.")
+    q: list[Number] = Field(
+        min_length=1, max_length=32, description="Joint readings, degrees (mm if prismatic)."
+    )
     measure: Measure = Field(
         "position", description="'pose', 'position', or one TCP coordinate 'x' | 'y' | 'z'."
     )

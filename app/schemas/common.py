@@ -188,7 +188,9 @@ class Pose(Strict):
         None, description="Pose id (default: its index in the list, as a string)."
     )
     q: list[Number] = Field(
-        min_length=1, max_length=32, description="Joint readings, degrees, one per joint."
+        min_length=1,
+        max_length=32,
+        description="Joint readings, degrees (mm for prismatic joints), one per joint.",
     )
     measure: Measure = Field(
         "position",

@@ -19,7 +19,8 @@ class FKRequest(RobotRef):
     model_config = with_example(_example)
 
     q: list[list[Number]] = Field(
-        min_length=1, description="Joint readings, degrees: one list of n per pose."
+        min_length=1,
+        description="Joint readings, degrees (mm for prismatic joints): one list of n per pose.",
     )
 
 
