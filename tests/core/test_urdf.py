@@ -312,6 +312,7 @@ def test_huge_numbers_are_refused_naming_the_joint():
 def test_text_that_is_not_unicode_or_utf8_is_refused():
     with pytest.raises(ModelError, match="Unicode"):
         robot_from_urdf(_doc(*_OK).replace('name="t"', 'name="\ud800"'))
-    latin = '<?xml version="1.0" encoding="ISO-8859-1"?>' + _doc(*_OK).replace('name="t"', 'name="é"')
+    declared = '<?xml version="1.0" encoding="ISO-8859-1"?>'
+    latin = declared + _doc(*_OK).replace('name="t"', 'name="é"')
     with pytest.raises(ModelError, match="UTF-8"):
         robot_from_urdf(latin.replace('<?xml version="1.0"?>', "").encode("latin-1"))
