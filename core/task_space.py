@@ -261,10 +261,11 @@ def prior_information(
     q_deg: np.ndarray,
     kinds: str | Sequence[str],
     parameters: Sequence[str],
-    noise: Noise,
+    noise: Noise | None,
     field: str = "measured",
 ) -> np.ndarray:
-    """``X0 = E_measᵀ E_meas`` (L, L), whitened, of poses already measured (may be singular)."""
+    """``X0 = E_measᵀ E_meas`` (L, L) of poses already measured (may be singular); whitened
+    by ``noise`` as the candidates' blocks are (None: unwhitened, as they are then)."""
     q = model.check_q(q_deg, where=f"{field}.q")
     if q.shape[0] == 0:
         return np.zeros((len(parameters), len(parameters)))
