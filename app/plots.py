@@ -245,3 +245,45 @@ def figure_correlation(names: Sequence[str], correlation: np.ndarray) -> Figure:
     ax.set_title("correlation of the estimates", fontsize=9)
     fig.colorbar(image, ax=ax, shrink=0.8)
     return fig
+
+
+def figure_accuracy_map(
+    tcp_mm: np.ndarray, std_before_mm: Sequence[float | None], std_after_mm: Sequence[float | None]
+) -> Figure:
+    """The accuracy map of a selection: the work poses' TCPs (top view, x–y in mm) coloured by
+    the predicted TCP standard deviation (mm) before (measured poses only) and after adding the
+    selected poses, on one colour scale.
+
+    Parameters
+    ----------
+    tcp_mm : array (P, 3), the work poses' nominal TCP positions.
+    std_before_mm, std_after_mm : (P,) predicted σ, mm; None/NaN where undefined (the prior
+        alone does not identify the model).
+    """
+    tcp = np.asarray(tcp_mm, dtype=float).reshape(-1, 3)
+    panels = [
+        ("before (measured poses only)", np.array(std_before_mm, dtype=float)),
+        ("after (+ the selected poses)", np.array(std_after_mm, dtype=float)),
+    ]
+    finite = np.concatenate([v[np.isfinite(v)] for _, v in panels])
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    fig = _figure(8.0, 3.6)
+    axes = fig.subplots(1, 2, sharex=True, sharey=True)
+    image = None
+    for ax, (title, std) in zip(axes, panels, strict=True):
+        ok = np.isfinite(std)
+        if ok.any():
+            image = ax.scatter(
+                tcp[ok, 0], tcp[ok, 1], c=std[ok], s=14, cmap="viridis", vmin=vmin, vmax=vmax
+            )
+        if not ok.all():
+            ax.scatter(tcp[~ok, 0], tcp[~ok, 1], s=10, c="#bbbbbb", marker="x")
+            if not ok.any():
+                ax.text(0.5, 0.5, "not identified", transform=ax.transAxes, ha="center")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("x, mm")
+        ax.set_aspect("equal", adjustable="box")
+    axes[0].set_ylabel("y, mm")
+    if image is not None:
+        fig.colorbar(image, ax=list(axes), shrink=0.85, label="predicted TCP σ, mm")
+    return fig

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query
+from fastapi import APIRouter, Path, Query, Response
 
 from app.body import offloaded_body
 from app.convert import check_count, core_noise, parameter_names, pose_arrays
@@ -115,6 +115,30 @@ async def list_selections(
 ) -> dict[str, Any]:
     """Ids of stored selections, newest first."""
     return {"items": await in_thread(store.list_results, "selection", limit, offset)}
+
+
+@router.get(
+    "/{selection_id}/accuracy.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}}},
+    summary="Accuracy map of a selection",
+)
+async def get_accuracy_map(selection_id: ResultId, store: StoreDep) -> Response:
+    """The work poses' TCPs coloured by the predicted TCP σ before and after the selection
+    (a selection made with ``accuracy_map: true``; 404 otherwise)."""
+    result = await in_thread(store.get_result, "selection", selection_id)
+    if result is None:
+        raise NotFoundError(f"no stored selection with id {selection_id!r}")
+    amap = result.get("accuracy_map")
+    if not amap:
+        raise NotFoundError(
+            f"selection {selection_id!r} has no accuracy map; select with criterion 'I' and"
+            " accuracy_map: true"
+        )
+    from app.plots import figure_accuracy_map, png_bytes
+
+    fig = figure_accuracy_map(amap["tcp_mm"], amap["std_before_mm"], amap["std_after_mm"])
+    return Response(content=await in_thread(png_bytes, fig), media_type="image/png")
 
 
 @router.get("/{selection_id}", response_model=SelectionResponse, summary="Read a selection")

@@ -207,10 +207,13 @@ def test_criterion_i_predicts_the_work_region_and_certifies_it(client: TestClien
         sel["predicted_rms_mm"]
     )
     assert client.get(f"/v1/selections/{sel['id']}").json() == sel
+    png = client.get(f"/v1/selections/{sel['id']}/accuracy.png")
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
     # D on the same candidates predicts worse where the robot works
     d = client.post(
         "/v1/selections", json={"robot_id": "seed", "candidates": cands, "count": 12, "seed": 1}
     ).json()
+    assert client.get(f"/v1/selections/{d['id']}/accuracy.png").status_code == 404
     qd = np.array([cands[i]["q"] for i in d["selected_index"]])
     Xd = prior_information(model, qd, "position", sel["parameters"], _noise())
     assert predicted_rms_mm(W, Xd) > sel["predicted_rms_mm"]
