@@ -205,8 +205,8 @@ def _hypotheses(
                 _Hypothesis(
                     "joints_swapped",
                     _with_q(ms, swapped),
-                    f"the data fit far better with joint columns {i + 1} and {j + 1} swapped: check "
-                    "the order of the joint readings",
+                    f"the data fit far better with joint columns {i + 1} and {j + 1} "
+                    "swapped: check the order of the joint readings",
                 )
             )
     for i in range(n):
@@ -217,8 +217,8 @@ def _hypotheses(
                 _Hypothesis(
                     "joint_sign",
                     _with_q(ms, flipped),
-                    f"the data fit far better with joint {i + 1}'s sign flipped: check its direction "
-                    "(the controller's sign convention against the model's axis)",
+                    f"the data fit far better with joint {i + 1}'s sign flipped: check its "
+                    "direction (the controller's sign convention against the model's axis)",
                 )
             )
     out += _measure_hypotheses(ms)
@@ -229,9 +229,9 @@ def _hypotheses(
                 _Hypothesis(
                     "base_not_estimated",
                     ms,
-                    "the measurements fit far better with base.* estimated: they seem to be in a "
-                    "frame far from the robot base (e.g. the tracker's own); add base.x … base.rz to "
-                    "'parameters' or give the measurements in the base frame",
+                    "the measurements fit far better with base.* estimated: they seem to be in "
+                    "a frame far from the robot base (e.g. the tracker's own); add base.x … "
+                    "base.rz to 'parameters' or give the measurements in the base frame",
                     extra=tuple(base),
                 )
             )
