@@ -261,7 +261,8 @@ def _check_poses(commanded: object, attained: object) -> tuple[np.ndarray, np.nd
     for name, arr in (("commanded", cmd), ("attained", att)):
         bad = np.argwhere(~np.isfinite(arr))
         if bad.size:
-            raise Iso9283Error("expected finite numbers", field=f"{name}{list(bad[0])}")
+            where = "".join(f"[{int(v)}]" for v in bad[0])
+            raise Iso9283Error("expected a finite number", field=f"{name}{where}")
     return cmd, att
 
 
