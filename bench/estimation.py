@@ -9,7 +9,13 @@
    fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
    real robot for the identified set). An efficient estimator gives 1; target ≤ 1.1.
 
-    python3 bench/estimation.py [--repeats 15] [--draws 200]
+3. Model selection (issue 12): FIGAROH's synthetic UR10 case — TCP at the last axis' flange
+   (tool = identity), 50 random positions, σ 0.1 mm — RMS TCP error against the real robot on
+   500 fresh poses, for the default (BIC-guided growth), the 25 parameters identifiable at
+   nominal, the earlier rank-only growth (27: j5.a, j5.alpha) and BIC with drops; per seed and
+   the default over the best of the two fixed sets (target ≤ 1.05).
+
+    python3 bench/estimation.py [--repeats 15] [--draws 200] [--seeds 8]
 
 ``calibrate`` runs BLAS single-threaded (``core.blas``): its matrices are small (≤ 360 × 42),
 and OpenBLAS threads only contend, badly so on a loaded 2-core machine (10–40× slower measured
@@ -22,6 +28,7 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +40,7 @@ from core.jacobian import error_propagation, pose_jacobian  # noqa: E402
 from core.kinematics import tcp_positions  # noqa: E402
 from core.measurements import Noise  # noqa: E402
 from core.observability import predicted_rms_mm  # noqa: E402
-from core.robot import load_example  # noqa: E402
+from core.robot import Frame, load_example  # noqa: E402
 from core.simulation import simulate_measurements  # noqa: E402
 
 
@@ -61,6 +68,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--seeds", type=int, default=8)
     args = parser.parse_args()
     nominal, real = load_example("seed", "nominal"), load_example("seed", "real")
     noise = Noise(position_mm=0.02, orientation_deg=0.01)
@@ -105,6 +113,46 @@ def main() -> None:
         f"efficiency mean(MSE) / CR² = {eff:.3f} ± {1.96 * se:.3f} (95 % CI)"
     )
     print(f"target <= 1.1: {'met' if eff <= 1.1 else 'NOT met'}  ({elapsed:.1f} s for the draws)")
+    _model_selection(args.seeds)
+
+
+def _model_selection(seeds: int) -> None:
+    print("\n== model selection: UR10, TCP on the last axis, 50 positions, σ 0.1 mm ==")
+    nominal = replace(load_example("ur10", "nominal"), tool=Frame())
+    real = replace(load_example("ur10", "real"), tool=Frame())
+    noise = Noise(position_mm=0.1)
+    lim = nominal.joint_limits_deg()
+    print("seed  default (L, conv, mm)   fixed 25   rank-grown 27 (conv)   BIC+drop (L)   ratio")
+    worst = 0.0
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        q = rng.uniform(lim[:, 0], lim[:, 1], (50, 6))
+        q_val = rng.uniform(lim[:, 0], lim[:, 1], (500, 6))
+        ms = simulate_measurements(real, q, "position", noise, seed=100 + seed)
+        p_real = tcp_positions(real, q_val)
+
+        def err(model, q_val=q_val, p_real=p_real):
+            d = tcp_positions(model, q_val) - p_real
+            return float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+
+        default = calibrate(nominal, ms, noise=noise)
+        start = list(default.selection.trials[0].changed)
+        fixed = calibrate(nominal, ms, parameters=start, noise=noise)
+        rank = calibrate(nominal, ms, noise=noise, criterion="rank")
+        drop = calibrate(nominal, ms, noise=noise, drop=True)
+        best = min(err(fixed.model), err(rank.model))
+        ratio = err(default.model) / best
+        worst = max(worst, ratio)
+        print(
+            f"{seed:4d}  {len(default.parameters):2d} {str(default.converged):5s} "
+            f"{err(default.model):.4f}      {err(fixed.model):.4f}     "
+            f"{err(rank.model):.4f} ({len(rank.parameters)}, {rank.converged})        "
+            f"{err(drop.model):.4f} ({len(drop.parameters)})   {ratio:.3f}"
+        )
+    print(
+        f"worst default / best fixed set = {worst:.3f}; target <= 1.05: "
+        f"{'met' if worst <= 1.05 else 'NOT met'}"
+    )
 
 
 if __name__ == "__main__":

@@ -9,11 +9,13 @@ Residual rows follow ``core.measurements.row_layout``: position rows ``p_model �
 (mm); orientation rows (kind ``pose``) ``δφ`` with ``R_model ≈ (I + [δφ]×) R_measured``
 (:func:`core.frames.rotation_error_rad`), whose derivative is the δφ block of E.
 
-Parameter set: by default every geometric parameter the measurements identify
+Parameter set: by default every geometric parameter the measurements identify at nominal
 (:func:`core.identifiability.identify`, preference for parameters near the tool). A model's
 nominal values can hide parameters that the real robot exposes (parallel axes at nominal, a TCP
-on the last axis), so after each fit the identifiability is checked again at the estimate and the
-fit is repeated while the identified set grows.
+on the last axis), so after the fit the identifiability is checked again at the estimate; the
+newly identifiable parameters are added only when an information criterion (BIC by default)
+says the model improves and the re-fit converges (:mod:`core.model_selection`), so a parameter
+that the data barely determine is not estimated and growth never ends unconverged.
 
 Statistics (Gauss–Markov at the solution): ``C = s² (J_wᵀ J_w)⁻¹`` with J_w the whitened E at
 the estimate and s = 1 when the noise is given (σ known), otherwise the residual estimate
@@ -49,6 +51,7 @@ from core.jacobian import error_propagation
 from core.kinematics import walk_chain
 from core.measurement_set import MeasurementError, MeasurementSet
 from core.measurements import Noise, row_layout
+from core.model_selection import Criterion, FitSummary, ModelSelection, select_model
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
 
@@ -68,8 +71,6 @@ ROBUST_LOSSES = ("none", "huber", "cauchy")
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
 OUTLIER_PROBABILITY = 0.9973
-#: Re-fits allowed while the identified set grows.
-MAX_REFITS = 4
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
 _MAD_TO_SIGMA = 1.4826
@@ -123,6 +124,7 @@ class CalibrationResult:
     message : what happened, in words.
     elapsed_s : wall time, seconds.
     warnings : anything a user should know (e.g. the identified set grew at the estimate).
+    selection : how the default parameter set was chosen (None for an explicit list).
     """
 
     model: RobotModel
@@ -152,6 +154,7 @@ class CalibrationResult:
     message: str
     elapsed_s: float
     warnings: tuple[str, ...]
+    selection: ModelSelection | None = None
 
 
 class _Problem:
@@ -435,6 +438,8 @@ def calibrate(
     robust: str = "none",
     validation: MeasurementSet | None = None,
     max_iterations: int = 100,
+    criterion: Criterion = "bic",
+    drop: bool = False,
 ) -> CalibrationResult:
     """Estimate the geometric parameters from measurements (module docstring for the method).
 
@@ -450,6 +455,9 @@ def calibrate(
     robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
+    criterion : ``"bic"`` or ``"aic"``, the information criterion that decides changes of the
+        default parameter set (:mod:`core.model_selection`).
+    drop : also drop parameters the criterion finds not worth estimating (default set only).
 
     Returns
     -------
@@ -461,7 +469,15 @@ def calibrate(
     """
     with single_threaded_blas():  # small dense problems: BLAS threads only contend
         return _calibrate(
-            nominal, measurements, parameters, noise, robust, validation, max_iterations
+            nominal,
+            measurements,
+            parameters,
+            noise,
+            robust,
+            validation,
+            max_iterations,
+            criterion,
+            drop,
         )
 
 
@@ -473,6 +489,8 @@ def _calibrate(
     robust: str,
     validation: MeasurementSet | None,
     max_iterations: int,
+    criterion: Criterion = "bic",
+    drop: bool = False,
 ) -> CalibrationResult:
     start = time.perf_counter()
     _check_inputs(nominal, measurements, robust, max_iterations)
@@ -484,34 +502,67 @@ def _calibrate(
     warnings: list[str] = []
 
     names, fixed = _choose_parameters(prob, nominal, parameters)
-    base = prob.values0.copy()
-    theta = base[[prob.index[n] for n in names]]
-    iterations = 0
-    converged = True
-    messages: list[str] = []
-    model = nominal
-    for refit in range(MAX_REFITS + 1):
-        fit = _least_squares(prob, names, theta, base, "linear", 1.0, max_iterations)
-        iterations += fit.iterations
-        converged &= fit.converged
-        messages.append(fit.message)
-        base = prob.values_for(names, fit.theta, base)
-        model = prob.model_for(base)
-        if fixed:
-            break
-        all_names = model.parameter_names()
-        ident = identify(prob.whitened_jacobian(model, all_names), all_names)
-        if ident.rank <= len(names) or refit == MAX_REFITS:
-            break
-        grown = _grown(prob, model, names, ident)
-        if not grown:
-            break
-        warnings.append(
-            f"the measurements identify {ident.rank} parameters at the estimate but {len(names)} "
-            f"at the start; re-fitted with {grown} added"
+    fits: list[_Fit] = []
+
+    def fit_names(trial: list[str], previous: FitSummary | None) -> FitSummary:
+        start_values = prob.values0.copy()  # parameters not estimated stay at nominal
+        cols = [prob.index[n] for n in trial]
+        if previous is not None:
+            start_values[cols] = previous.state[cols]
+        fit = _least_squares(
+            prob, trial, start_values[cols], start_values, "linear", 1.0, max_iterations
         )
-        names = names + grown
-        theta = base[[prob.index[n] for n in names]]
+        fits.append(fit)
+        values = prob.values_for(trial, fit.theta, start_values)
+        r_w = prob._raw(values) / prob.sigma
+        e_w = prob.whitened_jacobian(prob.model_for(values), trial)
+        _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
+        if sv.size < len(trial) or sv.min() <= sv.max() * 1e-12:
+            cov = np.full((len(trial), len(trial)), np.nan)
+        else:
+            cov = (vt.T / sv**2) @ vt
+        return FitSummary(
+            names=tuple(trial),
+            rss=float(r_w @ r_w),
+            n_rows=prob.n_rows,
+            converged=fit.converged,
+            iterations=fit.iterations,
+            delta=values[cols] - prob.values0[cols],
+            unscaled_covariance=cov,
+            state=values,
+            message=fit.message,
+        )
+
+    def grow(summary: FitSummary) -> list[str]:
+        at = prob.model_for(summary.state)
+        all_names = at.parameter_names()
+        ident = identify(prob.whitened_jacobian(at, all_names), all_names)
+        if ident.rank <= len(summary.names):
+            return []
+        return _grown(prob, at, list(summary.names), ident)
+
+    if fixed:
+        chosen = fit_names(names, None)
+        selection = None
+    else:
+        selection = select_model(
+            names, fit_names, grow, sigma_known, criterion=criterion, drop=drop
+        )
+        chosen = selection.fit
+        grown = [t for t in selection.trials[1:] if t.accepted and t.action == "grow"]
+        if grown:
+            warnings.append(
+                f"the measurements identify more parameters at the estimate than at the start; "
+                f"re-fitted with {[n for t in grown for n in t.changed]} added "
+                f"({criterion.upper()} improved)"
+            )
+    names = list(chosen.names)
+    base = chosen.state
+    model = prob.model_for(base)
+    iterations = sum(f.iterations for f in fits)
+    # The result reports the chosen fit's convergence: rejected trials do not count.
+    converged = chosen.converged
+    messages = [f.message for f in fits[:-1]] + [chosen.message]  # the chosen fit's last
 
     n_rows = prob.n_rows
     dof = n_rows - len(names)
@@ -617,7 +668,7 @@ def _calibrate(
 
     deps, held = _dependencies(prob, model, names)
     unident = tuple(d.name for d in deps)
-    if held:  # only possible with an explicit list
+    if held and fixed:
         warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
 
     before_pos, before_ori = prob.per_measurement(prob._raw(prob.values0))
@@ -643,6 +694,8 @@ def _calibrate(
         f"estimated {len(names)} parameters from {len(prob.kinds)} measurements ({n_rows} rows)"
         f" in {len(messages)} fit(s): {messages[-1]}"
     )
+    if selection is not None and len(selection.trials) > 1:
+        message += f"; parameter set: {selection.describe()}"
     return CalibrationResult(
         model=model,
         estimates=tuple(estimates),
@@ -671,6 +724,7 @@ def _calibrate(
         message=message,
         elapsed_s=time.perf_counter() - start,
         warnings=tuple(warnings),
+        selection=selection,
     )
 
 

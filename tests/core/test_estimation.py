@@ -200,22 +200,46 @@ def test_unknown_base_frame_from_tracker_positions():
     assert np.linalg.norm(offset - (offset @ t_real[:3, 2]) * t_real[:3, 2]) < 0.5
 
 
-def test_identified_set_grows_at_the_estimate_and_is_refitted():
-    # PUMA 560 (mdh): axes 2 and 3 parallel at nominal hide j2.d; the real robot's α between
-    # them is −0.29°, which exposes it once the first fit has moved there.
+def test_identified_set_grows_at_the_estimate_when_the_criterion_says_so():
+    # PUMA 560 (mdh): axes 2 and 3 parallel at nominal hide j2.d. A real robot whose α between
+    # them is −3° with j2.d = 20 mm exposes it strongly once the first fit has moved there: the
+    # re-fit with j2.d lowers BIC and is kept (issue 12: growth on evidence, not on rank).
     nominal, real = load_example("puma560", "nominal"), load_example("puma560", "real")
+    joints = list(real.joints)
+    joints[1] = replace(joints[1], d=20.0)
+    joints[2] = replace(joints[2], alpha=-3.0)
+    real = replace(real, joints=tuple(joints))
     q = _random_q(nominal, 80, seed=3)
     ms = simulate_measurements(real, q, "position", NOISE, seed=4)
     first = error_propagation(nominal, q, "position").E
     assert np.linalg.matrix_rank(first) == 26
     res = calibrate(nominal, ms, noise=NOISE)
-    assert "j2.d" in res.parameters and len(res.parameters) == 27
+    assert "j2.d" in res.parameters and len(res.parameters) == 27 and res.converged
     assert any("re-fitted" in w for w in res.warnings)
+    assert [t.action for t in res.selection.trials] == ["start", "grow"]
+    assert res.selection.trials[1].accepted
     assert set(res.parameters) | set(res.unidentifiable) == set(nominal.parameter_names())
     q_eval = _random_q(nominal, 500, seed=96)
     err = _tcp_rms(res.model, real, q_eval)
     pred = _cramer_rao(real, ms, list(res.parameters), q_eval)
     assert err <= 1.5 * pred, (err, pred)
+
+
+def test_growth_the_data_do_not_support_is_tried_and_rejected():
+    # The stock PUMA "real" robot: α between axes 2 and 3 is −0.29° and j2.d 1.7 mm, so j2.d is
+    # identifiable at the estimate, but its column is nearly in the span of the others: the
+    # re-fit lowers χ² by less than BIC's ln m, so the 26-parameter fit stays, converged, and is
+    # as accurate as the Cramér–Rao figure of the grown set promises.
+    nominal, real = load_example("puma560", "nominal"), load_example("puma560", "real")
+    q = _random_q(nominal, 80, seed=3)
+    ms = simulate_measurements(real, q, "position", NOISE, seed=4)
+    res = calibrate(nominal, ms, noise=NOISE)
+    grow = res.selection.trials[1]
+    assert grow.action == "grow" and grow.changed == ("j2.d",) and not grow.accepted
+    assert len(res.parameters) == 26 and res.converged
+    q_eval = _random_q(nominal, 500, seed=96)
+    err = _tcp_rms(res.model, real, q_eval)
+    assert err <= _cramer_rao(real, ms, list(res.parameters) + ["j2.d"], q_eval)
 
 
 def test_pose_measurements_identify_tool_orientation():
