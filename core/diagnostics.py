@@ -6,7 +6,9 @@ radians, two joint columns swapped, a joint's sign flipped, positions in metres,
 coordinate labelled with the wrong axis, ``base.*`` held while the instrument measures in its own
 frame) and re-fits with a short fit (:func:`quick_fit`). When the input fits badly and the best
 hypothesis fits :data:`IMPROVEMENT_FACTOR` times better (reduced χ²), that hypothesis — and only
-that one — is reported; the search stops at the first hypothesis that fits the noise. Radians are
+that one — is reported; the search stops at the first hypothesis that fits the noise. The input's
+own fit is the calibration (its position χ²); hypotheses are screened with the linearized fit and
+the best is confirmed with a short Levenberg–Marquardt fit. Radians are
 tried only when every joint reading is within ±2π. Metres are different: a robot shrunk 1000×
 fits positions in metres as well as the real one fits them in mm, so the residual cannot tell;
 positions whose median size is under :data:`METRES_RATIO` of the robot's, that fit the model
@@ -25,10 +27,13 @@ Two more detectors read the calibration itself:
   base-like offsets are exempt (an instrument's frame can be anywhere). Not reported when a
   hypothesis explains the data: the large moves are then its consequence.
 
-The short fit uses the position rows only (every kind has them), whitened by the position σ, the
-parameters identifiable at nominal (:func:`core.identifiability.identify`) or the caller's fixed
-set, and ``scipy.optimize.least_squares`` (Levenberg–Marquardt, analytic Jacobian of
-:mod:`core.jacobian`) for at most :data:`QUICK_EVALUATIONS` evaluations.
+The short fit uses the position rows only (every kind has them), whitened by the position σ, and
+the parameters identifiable at nominal (:func:`core.identifiability.identify`) or the caller's
+fixed set. By default it is the linearized fit (one Gauss–Newton step from nominal with the
+analytic Jacobian of :mod:`core.jacobian`, ``numpy.linalg.lstsq``): nominal errors of a real
+robot are small, so a right hypothesis fits to the noise in one step and a wrong one does not;
+with :data:`QUICK_EVALUATIONS` > 1 it is ``scipy.optimize.least_squares`` (Levenberg–Marquardt)
+for that many evaluations.
 """
 
 from __future__ import annotations
@@ -57,8 +62,10 @@ from core.vocabulary import Outcome
 IMPROVEMENT_FACTOR = 10.0
 #: σ known: hypotheses are tried only when the input's reduced χ² exceeds this quantile of χ²_ν/ν.
 BAD_FIT_PROBABILITY = 0.999
-#: Function evaluations of one short fit.
-QUICK_EVALUATIONS = 30
+#: Function evaluations of a screening fit (1: the linearized fit, one Gauss–Newton step).
+QUICK_EVALUATIONS = 1
+#: Function evaluations of the short fit that confirms the best hypothesis.
+CONFIRM_EVALUATIONS = 30
 #: Joint readings all within this many units look like radians (2π and a margin).
 RADIAN_LIMIT = 2 * math.pi + 0.01
 #: Positions look like metres when their median size is below this fraction of the robot's.
@@ -166,6 +173,11 @@ def quick_fit(
     def jac(theta: np.ndarray) -> np.ndarray:
         return error_propagation(model_of(theta), q, kinds, names).E / sigma_mm
 
+    if evaluations <= 1:  # one Gauss–Newton step from nominal: the linearized fit
+        r0, e0 = fun(start), jac(start)
+        step, *_ = np.linalg.lstsq(e0, -r0, rcond=None)
+        r1 = r0 + e0 @ step
+        return QuickFit(float(r1 @ r1 / (m - len(names))), tuple(names), model_of(start + step))
     res = scipy.optimize.least_squares(
         fun, start, jac=jac, method="lm", x_scale="jac", max_nfev=evaluations
     )
@@ -381,24 +393,33 @@ def diagnose(
     start = time.perf_counter()
     sigma = noise.position_mm if noise is not None else 1.0
     fixed = list(parameters) if parameters is not None else None
-    base = quick_fit(nominal, measurements, sigma, fixed)
-    m = int(rows_per_pose(measurements.kinds).sum())
-    dof = m - len(base.parameters)
+    m = int(rows_per_pose(_position_kinds(measurements.kinds)).sum())
+    fits = 0
+    if calibrated is not None and estimated is not None and m > len(estimated):
+        # The calibration itself is the input's fit: its position χ², no extra fit.
+        r = signed_position_residuals(calibrated, measurements)
+        dof = m - len(estimated)
+        base_chi2 = float(np.nansum((r / sigma) ** 2) / dof)
+    else:
+        base = quick_fit(nominal, measurements, sigma, fixed, evaluations=CONFIRM_EVALUATIONS)
+        fits += 1
+        dof = m - len(base.parameters)
+        base_chi2 = base.reduced_chi2
     findings: list[Finding] = []
     tried: list[tuple[str, float]] = []
-    fits = 1
     limit = math.inf
     if noise is not None and dof > 0:
         limit = float(scipy.stats.chi2.ppf(BAD_FIT_PROBABILITY, dof) / dof)
     metres = _in_metres(nominal, measurements)
     if metres is not None:
-        fit = quick_fit(nominal, metres, sigma, fixed)
+        fit = quick_fit(nominal, metres, sigma, fixed, evaluations=CONFIRM_EVALUATIONS)
         fits += 1
         tried.append(("metres", fit.reduced_chi2))
         if fit.reduced_chi2 <= limit:
             findings.append(Finding("metres", _METRES_MESSAGE.format(ratio=METRES_RATIO), 1e3))
-    if not findings and base.reduced_chi2 > limit and math.isfinite(base.reduced_chi2):
-        best: tuple[float, _Hypothesis] | None = None
+    if not findings and base_chi2 > limit and math.isfinite(base_chi2):
+        # Screen every hypothesis with the linearized fit, confirm the best with a short one.
+        best: tuple[float, _Hypothesis, list[str] | None] | None = None
         for hyp in _hypotheses(nominal, measurements, fixed):
             if progress is not None:
                 progress(hyp.code)
@@ -410,16 +431,24 @@ def diagnose(
             fits += 1
             tried.append((hyp.code, fit.reduced_chi2))
             if math.isfinite(fit.reduced_chi2) and (best is None or fit.reduced_chi2 < best[0]):
-                best = (fit.reduced_chi2, hyp)
+                best = (fit.reduced_chi2, hyp, names)
             if best is not None and best[0] <= limit:
                 break  # fits the noise: nothing can be far better (hypotheses are exclusive)
-        if best is not None and best[0] * IMPROVEMENT_FACTOR <= base.reduced_chi2:
-            factor = base.reduced_chi2 / best[0]
-            findings.append(
-                Finding(
-                    best[1].code, f"{best[1].message} (reduced χ² {factor:.3g}× smaller)", factor
-                )
+        if best is not None:
+            confirm = quick_fit(
+                nominal, best[1].measurements, sigma, best[2], evaluations=CONFIRM_EVALUATIONS
             )
+            fits += 1
+            chi2 = min(confirm.reduced_chi2, best[0])
+            if chi2 * IMPROVEMENT_FACTOR <= base_chi2:
+                factor = base_chi2 / chi2
+                findings.append(
+                    Finding(
+                        best[1].code,
+                        f"{best[1].message} (reduced χ² {factor:.3g}× smaller)",
+                        factor,
+                    )
+                )
     explained = bool(findings)
     n_params = len(estimated) if estimated is not None else 0
     few = _too_few(m, n_params)
@@ -436,6 +465,6 @@ def diagnose(
         elapsed_s=time.perf_counter() - start,
         warnings=tuple(f.message for f in findings),
         findings=tuple(findings),
-        baseline_chi2=base.reduced_chi2,
+        baseline_chi2=base_chi2,
         tried=tuple(tried),
     )

@@ -123,5 +123,10 @@ def test_instrument_frame_far_away_is_not_implausible_when_base_is_estimated():
 
 def test_quick_fit_matches_the_full_calibration_on_clean_data():
     res = calibrate(NOMINAL, CLEAN, noise=NOISE)
-    fit = quick_fit(NOMINAL, CLEAN, NOISE.position_mm, list(res.parameters))
+    fit = quick_fit(NOMINAL, CLEAN, NOISE.position_mm, list(res.parameters), evaluations=30)
     assert fit.reduced_chi2 == pytest.approx(res.reduced_chi2, rel=1e-3)
+    # The linearized fit (one Gauss–Newton step) screens hypotheses: from the nominal (errors
+    # of degrees) it does not reach the noise, from the calibrated model it does.
+    assert quick_fit(NOMINAL, CLEAN, NOISE.position_mm).reduced_chi2 > 10
+    near = simulate_measurements(REAL, Q, "position", NOISE, seed=1)
+    assert quick_fit(res.model, near, NOISE.position_mm).reduced_chi2 < 1.5

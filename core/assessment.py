@@ -1,0 +1,79 @@
+"""Everything a user needs to trust a finished calibration, in one call: held-out validation
+(:mod:`core.validation`), misconfiguration detectors (:mod:`core.diagnostics`) and the verdict
+(:mod:`core.verdict`).
+
+Validation source, in order: the caller's ``validation`` measurements (or the part a ``holdout``
+fraction set aside before fitting, passed here as ``validation`` with ``source="holdout"``);
+otherwise k-fold cross-validation when ``folds`` is given, re-fitting the same parameter set
+with ``refit``; otherwise none.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from core.diagnostics import Diagnosis, diagnose
+from core.measurement_set import MeasurementSet
+from core.measurements import Noise
+from core.robot import RobotModel
+from core.validation import ValidationReport, ValidationSource, cross_validate, validate
+from core.verdict import Verdict, assess
+from core.vocabulary import Outcome
+
+
+@dataclass(frozen=True, kw_only=True)
+class Assessment(Outcome):
+    """The verdict, the misconfiguration findings and the held-out figures of a calibration."""
+
+    verdict: Verdict
+    diagnosis: Diagnosis
+    validation: ValidationReport | None
+
+
+def assess_calibration(
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    result: Any,
+    noise: Noise | None,
+    parameters: Sequence[str] | None = None,
+    robust: bool = False,
+    validation: MeasurementSet | None = None,
+    source: ValidationSource = "validation",
+    folds: int | None = None,
+    seed: int = 0,
+    refit: Callable[[MeasurementSet], RobotModel] | None = None,
+) -> Assessment:
+    """Validate, diagnose and grade ``result`` (a ``core.estimation.CalibrationResult``).
+
+    Parameters
+    ----------
+    nominal, measurements, noise : the calibration's inputs (``measurements`` the fitted ones).
+    parameters : the caller's fixed parameter list, or None (default set).
+    robust : a robust loss was used.
+    validation, source : held-out measurements and where they came from.
+    folds, seed, refit : k-fold cross-validation when no validation set is given (``refit``
+        fits the same parameter set to a subset).
+    """
+    start = time.perf_counter()
+    report = None
+    if validation is not None:
+        report = validate(nominal, result.model, validation, source=source)
+    elif folds is not None and refit is not None:
+        report = cross_validate(nominal, measurements, refit, folds=folds, seed=seed)
+    diagnosis = diagnose(
+        nominal, measurements, noise, parameters, result.model, list(result.parameters)
+    )
+    verdict = assess(result, measurements, noise, report, diagnosis.warnings, robust=robust)
+    return Assessment(
+        status="converged",
+        message=f"{verdict.grade}; {len(diagnosis.findings)} misconfiguration finding(s)",
+        iterations=diagnosis.iterations + (report.iterations if report is not None else 0),
+        elapsed_s=time.perf_counter() - start,
+        warnings=diagnosis.warnings,
+        verdict=verdict,
+        diagnosis=diagnosis,
+        validation=report,
+    )
