@@ -36,15 +36,18 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.optimize
 import scipy.stats
 
+from core import errors
+from core.assessment import assess_calibration
 from core.blas import single_threaded_blas
 from core.chain import compile_chain
+from core.diagnostics import Finding
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
 from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import error_propagation
@@ -54,6 +57,8 @@ from core.measurements import Noise, row_layout
 from core.model_selection import Criterion, FitSummary, ModelSelection, select_model
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
+from core.validation import ValidationReport, ValidationSource, holdout_split
+from core.verdict import Verdict
 
 __all__ = [
     "ROBUST_LOSSES",
@@ -125,6 +130,10 @@ class CalibrationResult:
     elapsed_s : wall time, seconds.
     warnings : anything a user should know (e.g. the identified set grew at the estimate).
     selection : how the default parameter set was chosen (None for an explicit list).
+    verdict : good / acceptable / suspect / failed with reasons (:mod:`core.verdict`).
+    findings : misconfiguration detectors that fired (:mod:`core.diagnostics`); their messages
+        lead ``warnings``.
+    validation_report : held-out figures (validation set, holdout part or k-fold CV), or None.
     """
 
     model: RobotModel
@@ -155,6 +164,9 @@ class CalibrationResult:
     elapsed_s: float
     warnings: tuple[str, ...]
     selection: ModelSelection | None = None
+    verdict: Verdict | None = None
+    findings: tuple[Finding, ...] = ()
+    validation_report: ValidationReport | None = None
 
 
 class _Problem:
@@ -440,6 +452,10 @@ def calibrate(
     max_iterations: int = 100,
     criterion: Criterion = "bic",
     drop: bool = False,
+    holdout: float | None = None,
+    folds: int | None = None,
+    seed: int = 0,
+    assess: bool = True,
 ) -> CalibrationResult:
     """Estimate the geometric parameters from measurements (module docstring for the method).
 
@@ -458,6 +474,12 @@ def calibrate(
     criterion : ``"bic"`` or ``"aic"``, the information criterion that decides changes of the
         default parameter set (:mod:`core.model_selection`).
     drop : also drop parameters the criterion finds not worth estimating (default set only).
+    holdout : a fraction of ``measurements`` held out (seeded by ``seed``) as validation.
+    folds : k of a k-fold cross-validation of the chosen parameter set when no validation
+        measurements are given (None: none; the service asks for 5).
+    seed : the holdout split and the folds.
+    assess : add the verdict, the misconfiguration findings and the validation report
+        (:mod:`core.assessment`); False for the fit alone.
 
     Returns
     -------
@@ -468,7 +490,18 @@ def calibrate(
     EstimationError for caller mistakes, naming the field.
     """
     with single_threaded_blas():  # small dense problems: BLAS threads only contend
-        return _calibrate(
+        source: ValidationSource = "validation"
+        if holdout is not None:
+            if validation is not None:
+                raise errors.EstimationError(
+                    "give either 'validation' measurements or a 'holdout' fraction, not both",
+                    field="holdout",
+                )
+            if not isinstance(measurements, MeasurementSet):
+                raise errors.EstimationError("expected a MeasurementSet", field="measurements")
+            measurements, validation = holdout_split(measurements, holdout, seed)
+            source = "holdout"
+        result = _calibrate(
             nominal,
             measurements,
             parameters,
@@ -479,6 +512,81 @@ def calibrate(
             criterion,
             drop,
         )
+        if not assess:
+            return result
+        return _assessed(
+            result,
+            nominal,
+            measurements,
+            parameters,
+            noise,
+            robust,
+            validation,
+            source,
+            folds,
+            seed,
+            max_iterations,
+        )
+
+
+def _refit(
+    nominal: RobotModel,
+    names: Sequence[str],
+    start: RobotModel,
+    noise: Noise | None,
+    max_iterations: int,
+) -> Callable[[MeasurementSet], RobotModel]:
+    """Fit ``names`` (a fixed set) to a subset of the measurements, from ``start``'s values."""
+    weights = noise if noise is not None else Noise()
+
+    def fit(subset: MeasurementSet) -> RobotModel:
+        prob = _Problem(nominal, subset, weights)
+        base = start.parameter_vector(prob.chain.names)
+        cols = [prob.index[n] for n in names]
+        out = _least_squares(prob, list(names), base[cols], base, "linear", 1.0, max_iterations)
+        return prob.model_for(prob.values_for(list(names), out.theta, base))
+
+    return fit
+
+
+def _assessed(
+    result: CalibrationResult,
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    parameters: Sequence[str] | None,
+    noise: Noise | None,
+    robust: str,
+    validation: MeasurementSet | None,
+    source: ValidationSource,
+    folds: int | None,
+    seed: int,
+    max_iterations: int,
+) -> CalibrationResult:
+    """The result with its validation, misconfiguration findings and verdict
+    (:func:`core.assessment.assess_calibration`)."""
+    start = time.perf_counter()
+    refit = _refit(nominal, result.parameters, result.model, noise, max_iterations)
+    a = assess_calibration(
+        nominal,
+        measurements,
+        result,
+        noise,
+        parameters=None if parameters is None else result.parameters,
+        robust=robust != "none",
+        validation=validation,
+        source=source,
+        folds=folds,
+        seed=seed,
+        refit=refit,
+    )
+    return replace(
+        result,
+        verdict=a.verdict,
+        findings=a.diagnosis.findings,
+        validation_report=a.validation,
+        warnings=a.diagnosis.warnings + result.warnings,
+        elapsed_s=result.elapsed_s + time.perf_counter() - start,
+    )
 
 
 def _calibrate(
