@@ -2,8 +2,9 @@
 
 1. Time to converge: seed robot (nominal → Table 1 "real"), 120 single-coordinate jig
    measurements (x, y, z cycling) at random poses, noise 0.02 mm, default parameter set
-   (the 27 identifiable ones); median wall time of ``calibrate`` over repeats (each a fresh
-   noise draw). Target ≤ 0.2 s. Also shown: 120 tracker positions, and robust (Huber) fits.
+   (the 27 identifiable ones); median wall time of the fit (``calibrate(..., assess=False)``)
+   over repeats (each a fresh noise draw). Target ≤ 0.2 s. Also shown: the same with the
+   verdict and misconfiguration detectors (``assess=True``, the default). Also shown: 120 tracker positions, and robust (Huber) fits.
 2. Monte-Carlo efficiency: the same 120 poses, ``--draws`` noise draws (≥ 200); per draw the
    mean squared TCP position error of the calibrated model against the real robot over 500
    fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
@@ -44,12 +45,12 @@ from core.robot import Frame, load_example  # noqa: E402
 from core.simulation import simulate_measurements  # noqa: E402
 
 
-def _timing(nominal, real, q, kinds, noise, repeats, robust="none", label=""):
+def _timing(nominal, real, q, kinds, noise, repeats, robust="none", label="", assess=False):
     times, iters, n_params = [], [], 0
     for k in range(repeats):
         ms = simulate_measurements(real, q, kinds, noise, seed=10_000 + k)
         start = time.perf_counter()
-        res = calibrate(nominal, ms, noise=noise, robust=robust)
+        res = calibrate(nominal, ms, noise=noise, robust=robust, assess=assess)
         times.append(time.perf_counter() - start)
         iters.append(res.iterations)
         n_params = len(res.parameters)
@@ -85,6 +86,16 @@ def main() -> None:
     )
     _timing(nominal, real, q, "position", noise, args.repeats, label="120 tracker positions, plain")
     _timing(nominal, real, q, jig, noise, max(3, args.repeats // 3), "huber", "120 jig, huber")
+    _timing(
+        nominal,
+        real,
+        q,
+        jig,
+        noise,
+        args.repeats,
+        label="120 jig, plain, with assessment",
+        assess=True,
+    )
     print(f"target <= 200 ms: {'met' if median <= 0.2 else 'NOT met'} ({median * 1e3:.1f} ms)")
 
     print(f"\n== Monte-Carlo efficiency ({args.draws} noise draws, 500 evaluation poses) ==")
@@ -93,7 +104,7 @@ def main() -> None:
     start = time.perf_counter()
     for k in range(args.draws):
         ms = simulate_measurements(real, q, jig, noise, seed=20_000 + k)
-        res = calibrate(nominal, ms, noise=noise)
+        res = calibrate(nominal, ms, noise=noise, assess=False)
         if names is None:
             names = res.parameters
         elif res.parameters != names:
