@@ -4,7 +4,8 @@
    measurements (x, y, z cycling) at random poses, noise 0.02 mm, default parameter set
    (the 27 identifiable ones); median wall time of the fit (``calibrate(..., assess=False)``)
    over repeats (each a fresh noise draw). Target ≤ 0.2 s. Also shown: the same with the
-   verdict and misconfiguration detectors (``assess=True``, the default). Also shown: 120 tracker positions, and robust (Huber) fits.
+   verdict and misconfiguration detectors (``assess=True``, the default), 120 tracker
+   positions, and robust (Huber) fits.
 2. Monte-Carlo efficiency: the same 120 poses, ``--draws`` noise draws (≥ 200); per draw the
    mean squared TCP position error of the calibrated model against the real robot over 500
    fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
