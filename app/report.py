@@ -3,10 +3,11 @@
 One self-contained page: inline CSS, figures as ``data:image/png;base64`` URIs (app.plots), no
 script or style from the network, so it reads the same in a browser on an offline cell PC or
 saved to a file. It shows what the stored calibration holds and skips what it does not:
-the summary (RMS and max before/after, convergence), the residual of every measurement before
-and after, the parameter table with standard errors, the estimated errors with ±2σ bars, the
-correlation of the estimates, the observability indices of the measured set, and the
-unidentifiable parameters with their dependencies.
+the summary (RMS and max before/after, convergence), the verdict with its checks and any
+misconfiguration found, the held-out validation figures, the parameter sets tried, the
+residual of every measurement before and after, the parameter table with standard errors, the
+estimated errors with ±2σ bars, the correlation of the estimates, the observability indices of
+the measured set, and the unidentifiable parameters with their dependencies.
 
 The input is the stored calibration as ``GET /v1/calibrations/{id}`` returns it (a dict); the
 keys it uses are listed in :data:`KNOWN_KEYS`. Missing or null keys are left out of the page.
@@ -59,6 +60,10 @@ KNOWN_KEYS = (
     "message",
     "elapsed_s",
     "warnings",
+    "verdict",
+    "findings",
+    "validation",
+    "model_selection",
 )
 
 _CSS = """
@@ -75,6 +80,12 @@ th { background: #f4f4f4; } td.name, th.name { text-align: left; font-family: mo
            padding: 0.5em 0.9em; min-width: 9em; }
 .kpi b { display: block; font-size: 1.25em; }
 .ok { color: #1a7f37; } .bad { color: #cf222e; }
+.grade { display: inline-block; padding: 0.15em 0.7em; border-radius: 1em; font-weight: bold;
+         color: #fff; } .grade-good { background: #1a7f37; } .grade-acceptable {
+         background: #4d7c0f; } .grade-suspect { background: #9a6700; } .grade-failed {
+         background: #cf222e; }
+li.sev-fatal, li.sev-major { color: #cf222e; } li.sev-minor { color: #9a6700; }
+li.sev-note { color: #555; } li.sev-pass { color: #1a7f37; }
 img.figure { max-width: 100%; height: auto; border: 1px solid #eee; margin: 0.4em 0; }
 ul.warn li { color: #9a6700; }
 .scroll { max-height: 28em; overflow-y: auto; display: inline-block; }
@@ -320,6 +331,87 @@ def _unidentifiable_section(cal: Mapping[str, Any]) -> str:
     )
 
 
+def _verdict_section(cal: Mapping[str, Any]) -> str:
+    verdict = cal.get("verdict")
+    if not isinstance(verdict, Mapping) or verdict.get("grade") not in (
+        "good",
+        "acceptable",
+        "suspect",
+        "failed",
+    ):
+        return ""
+    grade = str(verdict["grade"])
+    out = [
+        '<h2 id="verdict">Verdict</h2>',
+        f'<p><span class="grade grade-{_e(grade)}" data-grade="{_e(grade)}">{_e(grade)}</span></p>',
+    ]
+    checks = [c for c in verdict.get("checks") or [] if isinstance(c, Mapping)]
+    if checks:
+        items = "".join(
+            f'<li class="sev-{_e(c.get("severity", ""))}"><b>{_e(c.get("name", ""))}</b> '
+            f"({_e(c.get('severity', ''))}): {_e(c.get('reason', ''))}</li>"
+            for c in checks
+        )
+    else:
+        items = "".join(f"<li>{_e(r)}</li>" for r in verdict.get("reasons") or [])
+    out.append(f'<ul class="reasons">{items}</ul>')
+    findings = [f for f in cal.get("findings") or [] if isinstance(f, Mapping)]
+    if findings:
+        out.append('<h3>Misconfiguration found</h3><ul class="warn">')
+        out += [
+            f"<li><b>{_e(f.get('code', ''))}</b>: {_e(f.get('message', ''))}</li>" for f in findings
+        ]
+        out.append("</ul>")
+    return "\n".join(out)
+
+
+def _validation_section(cal: Mapping[str, Any]) -> str:
+    val = cal.get("validation")
+    if not isinstance(val, Mapping):
+        return ""
+    source = {
+        "validation": "validation measurements",
+        "holdout": "held-out part of the measurements",
+        "cross_validation": f"{_e(val.get('folds', ''))}-fold cross-validation",
+    }.get(str(val.get("source")), _e(val.get("source", "")))
+    rows = [
+        ["RMS", _fmt(val.get("rms_before_mm"), 4), _fmt(val.get("rms_after_mm"), 4)],
+        ["max", _fmt(val.get("max_before_mm"), 4), _fmt(val.get("max_after_mm"), 4)],
+    ]
+    out = [
+        '<h2 id="validation">Held-out validation</h2>',
+        f"<p>{source}, {_e(val.get('n_measurements', ''))} measurements not used for fitting "
+        "(TCP position error, mm):</p>",
+        _table(["", "before", "after"], rows),
+    ]
+    folds = [v for v in val.get("fold_rms_mm") or []]
+    if folds:
+        out.append("<p>RMS after per fold: " + ", ".join(_fmt(v, 4) for v in folds) + " mm.</p>")
+    return "\n".join(out)
+
+
+def _selection_section(cal: Mapping[str, Any]) -> str:
+    trials = [t for t in cal.get("model_selection") or [] if isinstance(t, Mapping)]
+    if len(trials) < 2:
+        return ""
+    rows = [
+        [
+            _e(t.get("action", "")),
+            _e(", ".join(map(str, t.get("changed") or [])))
+            if t.get("action") != "start"
+            else f"{len(t.get('changed') or [])} identifiable at nominal",
+            _e(t.get("n_parameters", "")),
+            _fmt(t.get("criterion"), 6),
+            "yes" if t.get("converged") else "no",
+            "kept" if t.get("accepted") else "rejected",
+        ]
+        for t in trials
+    ]
+    return "<h2>Parameter sets tried</h2>" + _table(
+        ["action", "parameters", "L", "criterion", "converged", "outcome"], rows, name_cols=2
+    )
+
+
 def render_calibration_report(calibration: Mapping[str, Any]) -> str:
     """The HTML page of one stored calibration.
 
@@ -355,6 +447,8 @@ def render_calibration_report(calibration: Mapping[str, Any]) -> str:
         f"<h1>{_e(title)}</h1>",
         f'<p class="sub">{" · ".join(sub)}</p>' if sub else "",
         _kpis(cal),
+        _verdict_section(cal),
+        _validation_section(cal),
     ]
     if cal.get("message"):
         parts.append(f"<p>{_e(cal['message'])}</p>")
@@ -370,6 +464,7 @@ def render_calibration_report(calibration: Mapping[str, Any]) -> str:
         _residuals_section(cal),
         _estimates_section(cal),
         _indices_section(cal),
+        _selection_section(cal),
         _unidentifiable_section(cal),
         "<footer>Observa calibration report. Units: mm and degrees. Figures are embedded; the "
         "page needs no network.</footer>",

@@ -62,6 +62,9 @@ from core.vocabulary import Outcome
 IMPROVEMENT_FACTOR = 10.0
 #: σ known: hypotheses are tried only when the input's reduced χ² exceeds this quantile of χ²_ν/ν.
 BAD_FIT_PROBABILITY = 0.999
+#: No σ given: an RMS residual per coordinate below this (mm) counts as fitting the data (no
+#: instrument used for robot calibration is this coarse, every misconfiguration is far coarser).
+UNKNOWN_SIGMA_FIT_MM = 1.0
 #: Function evaluations of a screening fit (1: the linearized fit, one Gauss–Newton step).
 QUICK_EVALUATIONS = 1
 #: Function evaluations of the short fit that confirms the best hypothesis.
@@ -407,7 +410,7 @@ def diagnose(
         base_chi2 = base.reduced_chi2
     findings: list[Finding] = []
     tried: list[tuple[str, float]] = []
-    limit = math.inf
+    limit = UNKNOWN_SIGMA_FIT_MM**2  # no σ given: unit weights, residuals in mm
     if noise is not None and dof > 0:
         limit = float(scipy.stats.chi2.ppf(BAD_FIT_PROBABILITY, dof) / dof)
     metres = _in_metres(nominal, measurements)

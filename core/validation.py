@@ -122,18 +122,15 @@ def _check_seed(seed: int) -> int:
     return int(seed)
 
 
-def holdout_split(
-    measurements: MeasurementSet, fraction: float, seed: int = 0
-) -> tuple[MeasurementSet, MeasurementSet]:
-    """Split into (fit, held) parts: ``round(fraction · N)`` measurements chosen at random
-    (``numpy.random.default_rng(seed)``) are held out, both parts keep the input order."""
+def holdout_mask(n: int, fraction: float, seed: int = 0) -> np.ndarray:
+    """Which of n measurements are held out, shape (n,) bool: ``round(fraction · n)`` chosen at
+    random (``numpy.random.default_rng(seed)``)."""
     try:
         frac = float(fraction)
     except (TypeError, ValueError):
         raise EstimationError(f"expected a number, got {fraction!r}", field="holdout") from None
     if not (0.0 < frac < 1.0) or not math.isfinite(frac):
         raise EstimationError(f"expected a fraction in (0, 1), got {fraction!r}", field="holdout")
-    n = len(measurements)
     n_held = int(round(frac * n))
     if n_held < MIN_HELD_OUT or n - n_held < 1:
         raise EstimationError(
@@ -144,6 +141,14 @@ def holdout_split(
     rng = np.random.default_rng(_check_seed(seed))
     held = np.zeros(n, dtype=bool)
     held[rng.choice(n, size=n_held, replace=False)] = True
+    return held
+
+
+def holdout_split(
+    measurements: MeasurementSet, fraction: float, seed: int = 0
+) -> tuple[MeasurementSet, MeasurementSet]:
+    """Split into (fit, held) parts by :func:`holdout_mask`; both keep the input order."""
+    held = holdout_mask(len(measurements), fraction, seed)
     return measurements.subset(np.flatnonzero(~held)), measurements.subset(np.flatnonzero(held))
 
 

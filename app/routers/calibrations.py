@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Path, Query, UploadFile
 from fastapi.responses import HTMLResponse
 
@@ -34,6 +35,7 @@ from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
 from core.robot import RobotModel
+from core.validation import holdout_mask
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 
@@ -54,6 +56,11 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    holdout: float | None = None
+    folds: int | None = None
+    seed: int = 0
+    criterion: str = "bic"
+    drop: bool = False
 
 
 def measurement_set(
@@ -79,6 +86,11 @@ def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
         robust=job.robust,
         validation=job.validation,
         max_iterations=job.max_iterations,
+        criterion=job.criterion,  # type: ignore[arg-type]
+        drop=job.drop,
+        holdout=job.holdout,
+        folds=None if job.validation is not None or job.holdout is not None else job.folds,
+        seed=job.seed,
     )
     analysis, note = None, None
     try:
@@ -103,7 +115,11 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
     robot = result.model.to_dict()
     if job.name is not None:
         robot["name"] = job.name
-    kinds = [str(k) for k in job.measurements.kinds]
+    fitted = np.arange(len(job.ids))
+    if job.holdout is not None:  # the core fitted the part holdout_mask keeps
+        fitted = np.flatnonzero(~holdout_mask(len(job.ids), job.holdout, job.seed))
+    ids = [job.ids[i] for i in fitted]
+    kinds = [str(job.measurements.kinds[i]) for i in fitted]
     outliers = {int(i) for i in result.outliers}
     before, after = floats(result.residuals_before), floats(result.residuals_after)
     o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
@@ -128,7 +144,7 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
         "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
         "residuals": [
             {
-                "id": job.ids[i],
+                "id": ids[i],
                 "measure": kinds[i],
                 "before_mm": before[i],
                 "after_mm": after[i],
@@ -136,7 +152,7 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
                 "orientation_after_deg": o_after[i],
                 "outlier": i in outliers,
             }
-            for i in range(len(job.ids))
+            for i in range(len(ids))
         ],
         "rms_before_mm": float(result.rms_before_mm),
         "rms_after_mm": float(result.rms_after_mm),
@@ -145,8 +161,8 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
         "rms_after_inliers_mm": _opt(result.rms_after_inliers_mm),
         "validation_rms_mm": _opt(result.validation_rms_mm),
         "validation_rms_before_mm": _opt(result.validation_rms_before_mm),
-        "outliers": [job.ids[i] for i in sorted(outliers)],
-        "n_measurements": len(job.ids),
+        "outliers": [ids[i] for i in sorted(outliers)],
+        "n_measurements": len(ids),
         "robust": job.robust,
         "sigma_scale": _opt(result.sigma_scale),
         "reduced_chi2": _opt(result.reduced_chi2),
@@ -156,6 +172,61 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
         "message": str(result.message),
         "elapsed_s": float(result.elapsed_s),
         "warnings": [str(w) for w in result.warnings],
+        **assessment_body(result),
+    }
+
+
+def assessment_body(result: Any) -> dict[str, Any]:
+    """``verdict``, ``findings``, ``validation`` and ``model_selection`` of a core result."""
+    verdict = result.verdict
+    report = result.validation_report
+    selection = result.selection
+    return {
+        "verdict": None
+        if verdict is None
+        else {
+            "grade": verdict.grade,
+            "reasons": list(verdict.reasons),
+            "checks": [
+                {
+                    "name": c.name,
+                    "severity": c.severity,
+                    "value": _opt(c.value),
+                    "threshold": _opt(c.threshold),
+                    "reason": c.reason,
+                }
+                for c in verdict.checks
+            ],
+        },
+        "findings": [
+            {"code": f.code, "message": f.message, "evidence": float(f.evidence)}
+            for f in result.findings
+        ],
+        "validation": None
+        if report is None
+        else {
+            "source": report.source,
+            "n_measurements": int(report.n_measurements),
+            "rms_before_mm": _opt(report.rms_before_mm),
+            "rms_after_mm": _opt(report.rms_after_mm),
+            "max_before_mm": _opt(report.max_before_mm),
+            "max_after_mm": _opt(report.max_after_mm),
+            "folds": int(report.folds),
+            "fold_rms_mm": [_opt(v) for v in report.fold_rms_mm],
+        },
+        "model_selection": []
+        if selection is None
+        else [
+            {
+                "action": t.action,
+                "changed": list(t.changed),
+                "n_parameters": int(t.n_parameters),
+                "criterion": _opt(t.criterion),
+                "converged": bool(t.converged),
+                "accepted": bool(t.accepted),
+            }
+            for t in selection.trials
+        ],
     }
 
 
@@ -212,6 +283,11 @@ async def create_calibration(
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        holdout=body.holdout,
+        folds=body.folds,
+        seed=body.seed,
+        criterion=body.criterion,
+        drop=body.drop,
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -249,6 +325,14 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    holdout: Annotated[
+        float | None,
+        Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
+    ] = None,
+    folds: Annotated[
+        int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
+    ] = 5,
+    seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
 ) -> dict[str, Any]:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
@@ -286,6 +370,9 @@ async def create_calibration_csv(
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        holdout=holdout,
+        folds=folds,
+        seed=seed,
     )
     request = {
         "robot_id": robot_id,
@@ -295,6 +382,9 @@ async def create_calibration_csv(
         "robust": robust,
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
+        "holdout": holdout,
+        "folds": folds,
+        "seed": seed,
     }
     return await run_job(job, request, store, runner)
 

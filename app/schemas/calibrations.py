@@ -86,6 +86,30 @@ class CalibrationRequest(RobotRef):
     validation: list[Measurement] | None = Field(
         None, description="Held-out measurements; gives 'validation_rms_mm'."
     )
+    holdout: float | None = Field(
+        None,
+        gt=0,
+        lt=1,
+        allow_inf_nan=False,
+        description="Fraction of 'measurements' held out (seeded by 'seed') as validation "
+        "instead of 'validation'.",
+    )
+    folds: int | None = Field(
+        5,
+        ge=2,
+        le=20,
+        description="k of the k-fold cross-validation reported when neither 'validation' nor "
+        "'holdout' is given; null: none.",
+    )
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'.")
+    criterion: Literal["bic", "aic", "rank"] = Field(
+        "bic",
+        description="Criterion deciding changes of the default parameter set: 'bic', 'aic', or "
+        "'rank' (every identifiable addition, the earlier behaviour).",
+    )
+    drop: bool = Field(
+        False, description="Also drop parameters the criterion finds not worth estimating."
+    )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."
@@ -115,6 +139,65 @@ class Residual(BaseModel):
         None, description="The same with the calibrated model, degrees ('pose')."
     )
     outlier: bool = Field(False, description="Flagged as an outlier by the robust loss.")
+
+
+class Check(BaseModel):
+    """One named check of the verdict."""
+
+    name: str = Field(description="e.g. 'chi2', 'conditioning', 'validation'.")
+    severity: Literal["pass", "note", "minor", "major", "fatal"] = Field(
+        description="'pass'/'note' keep 'good'; 'minor' → acceptable; 'major' → suspect; "
+        "'fatal' → failed."
+    )
+    value: float | None = Field(description="The figure checked (null if none).")
+    threshold: float | None = Field(description="Its threshold (null if none).")
+    reason: str = Field(description="What it means, in words.")
+
+
+class Verdict(BaseModel):
+    """Is the calibration good? The worst check decides."""
+
+    grade: Literal["good", "acceptable", "suspect", "failed"] = Field(description="The grade.")
+    reasons: list[str] = Field(description="One sentence per check, worst first.")
+    checks: list[Check] = Field(description="The checks.")
+
+
+class Finding(BaseModel):
+    """A misconfiguration detector that fired."""
+
+    code: str = Field(
+        description="'joint_radians', 'joints_swapped', 'joint_sign', 'metres', "
+        "'measure_mismatch', 'base_not_estimated', 'too_few_measurements' or "
+        "'implausible_change'."
+    )
+    message: str = Field(description="What looks wrong and what to check.")
+    evidence: float = Field(description="The figure behind it (e.g. χ² improvement factor).")
+
+
+class ValidationFigures(BaseModel):
+    """Position errors on measurements the fit did not use, mm."""
+
+    source: Literal["validation", "holdout", "cross_validation"] = Field(
+        description="'validation' measurements, a 'holdout' part, or k-fold cross-validation."
+    )
+    n_measurements: int = Field(description="Measurements the figures are over.")
+    rms_before_mm: float | None = Field(description="RMS with the nominal model, mm.")
+    rms_after_mm: float | None = Field(description="RMS with the calibrated model, mm.")
+    max_before_mm: float | None = Field(description="Largest with the nominal model, mm.")
+    max_after_mm: float | None = Field(description="Largest with the calibrated model, mm.")
+    folds: int = Field(description="k of the cross-validation (1 otherwise).")
+    fold_rms_mm: list[float | None] = Field(description="RMS after per fold (CV only), mm.")
+
+
+class SelectionTrial(BaseModel):
+    """One parameter set tried by the model selection."""
+
+    action: Literal["start", "grow", "drop"] = Field(description="What was tried.")
+    changed: list[str] = Field(description="Parameters of the start, or added / dropped.")
+    n_parameters: int = Field(description="Size of the set tried.")
+    criterion: float | None = Field(description="Its information criterion (lower is better).")
+    converged: bool = Field(description="Its fit converged.")
+    accepted: bool = Field(description="Kept.")
 
 
 class CalibrationResponse(BaseModel):
@@ -155,4 +238,18 @@ class CalibrationResponse(BaseModel):
     status: str = Field(description="'converged' or 'max_iterations'.")
     message: str = Field(description="What happened, in words.")
     elapsed_s: float = Field(description="Engine time, seconds.")
-    warnings: list[str] = Field(description="Anything the client should know.")
+    warnings: list[str] = Field(
+        description="Anything the client should know; misconfiguration findings first."
+    )
+    verdict: Verdict | None = Field(
+        None, description="Good / acceptable / suspect / failed, with reasons."
+    )
+    findings: list[Finding] = Field(
+        default_factory=list, description="Misconfiguration detectors that fired."
+    )
+    validation: ValidationFigures | None = Field(
+        None, description="Held-out figures: validation set, holdout part or k-fold CV."
+    )
+    model_selection: list[SelectionTrial] = Field(
+        default_factory=list, description="Parameter sets tried (default set only)."
+    )

@@ -180,3 +180,44 @@ def test_csv_errors_name_line_and_column(client: TestClient) -> None:
     assert r.status_code == 404
     r = client.post("/v1/calibrations/csv", data={"robot_id": "seed"})
     assert r.status_code == 422
+
+
+def test_verdict_validation_and_selection_in_the_response(client: TestClient) -> None:
+    poses = candidates(client, 60, "position", seed=5)
+    meas = jig_measurements(poses, 0.02, seed=1)
+    body = {"robot_id": "seed", "measurements": meas, "noise": {"position_mm": 0.02}}
+    cal = client.post("/v1/calibrations", json=body).json()
+    assert cal["verdict"]["grade"] == "good", cal["verdict"]["reasons"]
+    assert cal["findings"] == [] and len(cal["verdict"]["reasons"]) == len(cal["verdict"]["checks"])
+    val = cal["validation"]  # no validation set: 5-fold cross-validation
+    assert val["source"] == "cross_validation" and val["folds"] == 5
+    assert cal["rms_after_mm"] < val["rms_after_mm"] < val["rms_before_mm"]
+    assert cal["model_selection"][0]["action"] == "start"
+    assert client.get(f"/v1/calibrations/{cal['id']}").json()["verdict"] == cal["verdict"]
+    held = client.post("/v1/calibrations", json={**body, "holdout": 0.25, "seed": 2}).json()
+    assert held["validation"]["source"] == "holdout"
+    assert held["validation"]["n_measurements"] == 15 and held["n_measurements"] == 45
+    assert len(held["residuals"]) == 45
+    assert {r["id"] for r in held["residuals"]} < {m["id"] for m in meas}
+
+
+def test_misconfigured_joint_units_are_found(client: TestClient) -> None:
+    poses = candidates(client, 60, "position", seed=5)
+    meas = jig_measurements(poses, 0.02, seed=1)
+    for m in meas:
+        m["q"] = [float(np.radians(v)) for v in m["q"]]
+    body = {"robot_id": "seed", "measurements": meas, "noise": {"position_mm": 0.02}}
+    cal = client.post("/v1/calibrations", json=body).json()
+    assert [f["code"] for f in cal["findings"]] == ["joint_radians"]
+    assert cal["warnings"][0] == cal["findings"][0]["message"]
+    assert cal["verdict"]["grade"] in ("suspect", "failed")
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"), [({"holdout": 1.5}, "holdout"), ({"folds": 1}, "folds")]
+)
+def test_bad_validation_options_are_422(client: TestClient, extra, field) -> None:
+    poses = candidates(client, 30, "position", seed=5)
+    meas = jig_measurements(poses, 0.0, seed=1)
+    r = client.post("/v1/calibrations", json={"robot_id": "seed", "measurements": meas, **extra})
+    assert r.status_code == 422 and field in r.text

@@ -4,6 +4,7 @@ missing keys, and rendering in headless Chromium (figures decoded, screenshot ta
 from __future__ import annotations
 
 import base64
+import html
 import io
 import re
 import shutil
@@ -15,6 +16,7 @@ import pytest
 from PIL import Image
 
 from app.report import render_calibration_report
+from app.routers.calibrations import assessment_body
 from core.estimation import calibrate
 from core.jacobian import error_propagation
 from core.measurements import Noise
@@ -34,7 +36,7 @@ def _stored_calibration() -> dict:
     kinds = np.array(["x", "y", "z"])[np.arange(40) % 3]
     noise = Noise(position_mm=0.02)
     meas = simulate_measurements(real, q, kinds, noise=noise, seed=3)
-    result = calibrate(nominal, meas, noise=noise)
+    result = calibrate(nominal, meas, noise=noise, folds=5)
     E = error_propagation(result.model, q, kinds, list(result.parameters)).E
     indices = observability_indices(E, len(q)).as_dict()
     return {
@@ -77,6 +79,7 @@ def _stored_calibration() -> dict:
         "status": result.status,
         "message": result.message,
         "warnings": list(result.warnings),
+        **assessment_body(result),
     }
 
 
@@ -103,6 +106,12 @@ def test_report_shows_the_calibration(stored):
     assert "O1" in page and "logdet" in page
     for name in stored["unidentifiable"]:
         assert f">{name}<" in page
+    # The verdict with every check's reason, and the cross-validated RMS before / after.
+    assert 'id="verdict"' in page and stored["verdict"]["grade"] in page
+    for reason in stored["verdict"]["reasons"]:
+        assert html.escape(reason, quote=True) in page
+    val = stored["validation"]
+    assert f"{val['rms_after_mm']:.4g}" in page and f"{val['rms_before_mm']:.4g}" in page
     # Residuals, parameter errors and correlation: three decodable PNGs of real size.
     images = _images(page)
     assert len(images) == 3
@@ -196,6 +205,11 @@ def test_report_renders_in_headless_chromium(stored, tmp_path: Path):
     assert match and total, dom.stdout[:500]
     assert int(total.group(1)) == 3 and int(match.group(1)) == 3
     assert dom.stdout.count('src="data:image/png;base64,') == 3
+    # The verdict and the held-out (cross-validated) RMS are on the rendered page.
+    grade = stored["verdict"]["grade"]
+    assert f'data-grade="{grade}">{grade}</span>' in dom.stdout
+    assert "5-fold cross-validation" in dom.stdout
+    assert f"{stored['validation']['rms_after_mm']:.4g}" in dom.stdout
     shot = tmp_path / "report.png"
     run = subprocess.run(
         flags

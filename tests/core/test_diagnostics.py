@@ -130,3 +130,11 @@ def test_quick_fit_matches_the_full_calibration_on_clean_data():
     assert quick_fit(NOMINAL, CLEAN, NOISE.position_mm).reduced_chi2 > 10
     near = simulate_measurements(REAL, Q, "position", NOISE, seed=1)
     assert quick_fit(res.model, near, NOISE.position_mm).reduced_chi2 < 1.5
+
+
+def test_misconfiguration_is_found_without_a_noise_figure():
+    ms = MeasurementSet(np.radians(Q), CLEAN.kinds, CLEAN.values)
+    assert _codes(ms, noise=None)[0] == ["joint_radians"]
+    values = CLEAN.values.copy()
+    values[:, :3] /= 1000.0
+    assert _codes(MeasurementSet(Q, CLEAN.kinds, values), noise=None)[0] == ["metres"]
