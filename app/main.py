@@ -29,6 +29,7 @@ from app.routers import (
     compensation,
     fk,
     health,
+    iso9283,
     observability,
     robots,
     selections,
@@ -78,7 +79,16 @@ def operation_id(route: APIRoute) -> str:
     return route.name
 
 
-_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation)
+_RESOURCES = (
+    robots,
+    fk,
+    observability,
+    candidates,
+    selections,
+    calibrations,
+    compensation,
+    iso9283,
+)
 
 
 class ObservaAPI(FastAPI):
