@@ -296,7 +296,8 @@ def _measure_hypotheses(ms: MeasurementSet) -> list[_Hypothesis]:
             )
         if full.any():
             values = ms.values.copy()
-            values[np.ix_(full, list(perm))] = ms.values[np.ix_(full, [0, 1, 2])]
+            rows = np.flatnonzero(full)
+            values[np.ix_(rows, np.array(perm))] = ms.values[np.ix_(rows, np.arange(3))]
             out.append(
                 _Hypothesis(
                     "measure_mismatch",

@@ -291,12 +291,18 @@ def pose_accuracy(commanded: np.ndarray, attained: np.ndarray) -> PoseAccuracy:
         ap_abc = rp_abc = np.full((cmd.shape[0], 3), math.nan)
     poses = tuple(
         PoseCharacteristics(
-            float(ap_p[i]),
-            *(float(v) for v in ap_xyz[i]),
-            *(float(v) for v in ap_abc[i]),
-            float(rp_l[i]),
-            *(float(v) for v in rp_abc[i]),
-            n,
+            ap_p=float(ap_p[i]),
+            ap_x=float(ap_xyz[i, 0]),
+            ap_y=float(ap_xyz[i, 1]),
+            ap_z=float(ap_xyz[i, 2]),
+            ap_a=float(ap_abc[i, 0]),
+            ap_b=float(ap_abc[i, 1]),
+            ap_c=float(ap_abc[i, 2]),
+            rp_l=float(rp_l[i]),
+            rp_a=float(rp_abc[i, 0]),
+            rp_b=float(rp_abc[i, 1]),
+            rp_c=float(rp_abc[i, 2]),
+            cycles=n,
         )
         for i in range(cmd.shape[0])
     )

@@ -63,7 +63,11 @@ def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
         meas = MeasurementSet(q_deg=q[subset], kinds=kinds[subset], values=values[subset])
         try:
             result = calibrate(
-                _WORKER["starts"][campaign], meas, parameters=_WORKER["parameters"], noise=noise
+                _WORKER["starts"][campaign],
+                meas,
+                parameters=_WORKER["parameters"],
+                noise=noise,
+                assess=False,  # figures only: no verdict needed per subset
             )
         except EstimationError:  # a subset that cannot identify the parameters: no figure
             out.append(math.nan)
@@ -123,7 +127,7 @@ class _Experiment:
             for s in campaign_seeds
         ]
         self.fits = [
-            calibrate(nominal, m, parameters=self.parameters, noise=self.noise)
+            calibrate(nominal, m, parameters=self.parameters, noise=self.noise, assess=False)
             for m in self.measured
         ]
         for i, fit in enumerate(self.fits):
@@ -184,7 +188,11 @@ class _Experiment:
             if self.config.estimator == "calibrate":
                 meas = self.measured[r].subset(subset)
                 model = calibrate(
-                    self.fits[r].model, meas, parameters=self.parameters, noise=self.noise
+                    self.fits[r].model,
+                    meas,
+                    parameters=self.parameters,
+                    noise=self.noise,
+                    assess=False,
                 ).model
             else:
                 model = calibrate_subsets(self.lins[r], [subset]).model(0)
