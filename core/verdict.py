@@ -346,13 +346,14 @@ def check_validation(report: ValidationReport, fit_rms_per_coordinate: float) ->
     per_coord = report.rms_after_mm * math.sqrt(report.n_measurements / report.n_coordinates)
     ratio = per_coord / fit_rms_per_coordinate if fit_rms_per_coordinate > 0 else math.inf
     where = {
-        "validation": "validation measurements",
-        "holdout": "held-out measurements",
-        "cross_validation": f"{report.folds}-fold cross-validation",
+        "validation": f"on {report.n_measurements} validation measurements",
+        "holdout": f"on {report.n_measurements} held-out measurements",
+        "cross_validation": f"in {report.folds}-fold cross-validation over "
+        f"{report.n_measurements} measurements",
     }[report.source]
     head = (
-        f"on {report.n_measurements} {where} the RMS error is {report.rms_after_mm:.4g} mm "
-        f"after, {report.rms_before_mm:.4g} mm before"
+        f"{where} the RMS error is {report.rms_after_mm:.4g} mm after, "
+        f"{report.rms_before_mm:.4g} mm before"
     )
     if report.rms_after_mm >= report.rms_before_mm:
         return Check(
@@ -389,7 +390,7 @@ def check_warnings(warnings: Sequence[str]) -> Check:
         "major",
         float(len(warnings)),
         None,
-        f"{len(warnings)} sign(s) of a misconfigured input: see the warnings",
+        f"{len(warnings)} sign(s) of a misconfigured input: " + " / ".join(warnings),
     )
 
 
