@@ -5,7 +5,7 @@
 Validation source, in order: the caller's ``validation`` measurements (or the part a ``holdout``
 fraction set aside before fitting, passed here as ``validation`` with ``source="holdout"``);
 otherwise k-fold cross-validation when ``folds`` is given, re-fitting the same parameter set
-with ``refit``; otherwise none.
+with ``refit`` (measurements a robust fit flagged as outliers left out); otherwise none.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 from core.diagnostics import Diagnosis, diagnose
 from core.measurement_set import MeasurementSet
@@ -62,7 +64,10 @@ def assess_calibration(
     if validation is not None:
         report = validate(nominal, result.model, validation, source=source)
     elif folds is not None and refit is not None:
-        report = cross_validate(nominal, measurements, refit, folds=folds, seed=seed)
+        # Under a robust loss the flagged outliers stay out of the cross-validation: the
+        # figure is the error on good measurements, as the robust fit's is.
+        keep = np.setdiff1d(np.arange(len(measurements)), np.asarray(result.outliers, int))
+        report = cross_validate(nominal, measurements.subset(keep), refit, folds=folds, seed=seed)
     diagnosis = diagnose(
         nominal, measurements, noise, parameters, result.model, list(result.parameters)
     )

@@ -49,3 +49,13 @@ def test_misconfiguration_leads_the_warnings_and_lowers_the_verdict():
     assert res.warnings[0] == res.findings[0].message
     assert res.verdict.grade in ("suspect", "failed")
     assert "misconfiguration" in {c.name for c in res.verdict.checks if c.severity == "major"}
+
+
+def test_robust_fit_cross_validates_on_the_inliers():
+    ms = simulate_measurements(
+        REAL, Q, "position", NOISE, seed=1, outlier_fraction=0.1, outlier_mm=2.0
+    )
+    res = calibrate(NOMINAL, ms, noise=NOISE, robust="huber", folds=5)
+    assert res.validation_report.n_measurements == len(ms) - len(res.outliers)
+    assert res.verdict.grade == "acceptable"  # outliers rejected: check them
+    assert {c.name: c.severity for c in res.verdict.checks}["validation"] == "pass"
