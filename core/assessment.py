@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from core.calibration_problem import CalibrationProblem, least_squares_fit
 from core.diagnostics import Diagnosis, diagnose
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise
@@ -81,4 +82,65 @@ def assess_calibration(
         verdict=verdict,
         diagnosis=diagnosis,
         validation=report,
+    )
+
+
+def refit_fixed(
+    nominal: RobotModel,
+    names: Sequence[str],
+    start: RobotModel,
+    noise: Noise | None,
+    max_iterations: int,
+) -> Callable[[MeasurementSet], RobotModel]:
+    """A fit of the fixed set ``names`` to a subset of the measurements, by plain least squares
+    from ``start``'s values (the full-data estimate: the same optimum, fewer iterations)."""
+    weights = noise if noise is not None else Noise()
+
+    def fit(subset: MeasurementSet) -> RobotModel:
+        prob = CalibrationProblem(nominal, subset, weights)
+        base = start.parameter_vector(prob.chain.names)
+        cols = [prob.index[n] for n in names]
+        out = least_squares_fit(prob, list(names), base[cols], base, "linear", 1.0, max_iterations)
+        return prob.model_for(prob.values_for(list(names), out.theta, base))
+
+    return fit
+
+
+def with_assessment(
+    result: Any,
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    parameters: Sequence[str] | None,
+    noise: Noise | None,
+    robust: str,
+    validation: MeasurementSet | None,
+    source: ValidationSource,
+    folds: int | None,
+    seed: int,
+    max_iterations: int,
+) -> Any:
+    """``result`` (a ``CalibrationResult``) with its ``verdict``, ``findings`` (their messages
+    first in ``warnings``) and ``validation_report`` (:func:`assess_calibration`)."""
+    start = time.perf_counter()
+    refit = refit_fixed(nominal, result.parameters, result.model, noise, max_iterations)
+    a = assess_calibration(
+        nominal,
+        measurements,
+        result,
+        noise,
+        parameters=None if parameters is None else result.parameters,
+        robust=robust != "none",
+        validation=validation,
+        source=source,
+        folds=folds,
+        seed=seed,
+        refit=refit,
+    )
+    return replace(
+        result,
+        verdict=a.verdict,
+        findings=a.diagnosis.findings,
+        validation_report=a.validation,
+        warnings=a.diagnosis.warnings + tuple(result.warnings),
+        elapsed_s=result.elapsed_s + time.perf_counter() - start,
     )

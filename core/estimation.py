@@ -17,6 +17,9 @@ newly identifiable parameters are added only when an information criterion (BIC 
 says the model improves and the re-fit converges (:mod:`core.model_selection`), so a parameter
 that the data barely determine is not estimated and growth never ends unconverged.
 
+Every result carries a verdict, the misconfiguration findings and held-out figures
+(:mod:`core.assessment`) unless ``assess=False``.
+
 Statistics (Gauss–Markov at the solution): ``C = s² (J_wᵀ J_w)⁻¹`` with J_w the whitened E at
 the estimate and s = 1 when the noise is given (σ known), otherwise the residual estimate
 ``s² = Σ r_w² / (m − L)``. Under a robust loss, s is the normalized MAD of the whitened
@@ -36,34 +39,41 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
 import scipy.stats
 
-from core import errors
-from core.assessment import assess_calibration
+from core.assessment import with_assessment
 from core.blas import single_threaded_blas
-from core.chain import compile_chain
+from core.calibration_problem import (
+    CalibrationProblem,
+    dependencies_at,
+    least_squares_fit,
+    mad_scale,
+    measurement_residuals,
+    rms,
+)
 from core.diagnostics import Finding
-from core.frames import matrix_from_rpy_rad, rotation_error_rad
-from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
+from core.errors import EstimationError
+from core.identifiability import Dependency, identify
 from core.jacobian import error_propagation
-from core.kinematics import walk_chain
 from core.measurement_set import MeasurementError, MeasurementSet
-from core.measurements import Noise, row_layout
-from core.model_selection import Criterion, FitSummary, ModelSelection, select_model
+from core.measurements import Noise
+from core.model_selection import Criterion, ModelSelection, select_for_problem
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
 from core.validation import ValidationReport, ValidationSource, holdout_split
 from core.verdict import Verdict
+from core.vocabulary import ROBUST_LOSSES, Outcome, Status
 
 __all__ = [
     "ROBUST_LOSSES",
     "CalibrationResult",
     "EstimationError",
+    "MeasurementError",
     "MeasurementSet",
     "ParameterEstimate",
     "calibrate",
@@ -71,19 +81,12 @@ __all__ = [
     "predicted_tcp_rms_mm",
 ]
 
-ROBUST_LOSSES = ("none", "huber", "cauchy")
 #: f_scale in units of the noise σ: 95 % asymptotic efficiency under Gaussian noise.
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
 OUTLIER_PROBABILITY = 0.9973
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
-_MAD_TO_SIGMA = 1.4826
-
-
-class EstimationError(ValueError):
-    """A caller mistake (parameters the measurements cannot identify, too few measurements,
-    measurements that do not fit the model); the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,7 @@ class ParameterEstimate:
 
 
 @dataclass(frozen=True)
-class CalibrationResult:
+class CalibrationResult(Outcome):
     """The calibrated model and how it was reached.
 
     Attributes
@@ -123,16 +126,16 @@ class CalibrationResult:
     outliers : indices of the measurements flagged under a robust loss (module docstring).
     sigma_scale : s, the noise scale used for the statistics (1 when the noise σ was given).
     reduced_chi2 : ``Σ r_w² / (m − L)`` over the inliers (≈ 1 when the model and σ are right).
-    iterations : Jacobian evaluations summed over all fits.
-    converged : every fit met a tolerance of ``least_squares``.
-    status : ``"converged"`` or ``"max_iterations"``.
-    message : what happened, in words.
-    elapsed_s : wall time, seconds.
-    warnings : anything a user should know (e.g. the identified set grew at the estimate).
+
+    Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations``, Jacobian evaluations
+    summed over all fits; ``status`` ``"converged"`` (every fit met a tolerance of
+    ``least_squares``; also the property ``converged``) or ``"iteration_limit"`` (a fit used up
+    ``max_iterations``); ``message``; ``elapsed_s``; ``warnings`` (misconfiguration findings
+    first, then e.g. the identified set grew at the estimate).
+
     selection : how the default parameter set was chosen (None for an explicit list).
     verdict : good / acceptable / suspect / failed with reasons (:mod:`core.verdict`).
-    findings : misconfiguration detectors that fired (:mod:`core.diagnostics`); their messages
-        lead ``warnings``.
+    findings : misconfiguration detectors that fired (:mod:`core.diagnostics`).
     validation_report : held-out figures (validation set, holdout part or k-fold CV), or None.
     """
 
@@ -157,172 +160,49 @@ class CalibrationResult:
     outliers: tuple[int, ...]
     sigma_scale: float
     reduced_chi2: float
-    iterations: int
-    converged: bool
-    status: str
-    message: str
-    elapsed_s: float
-    warnings: tuple[str, ...]
     selection: ModelSelection | None = None
     verdict: Verdict | None = None
     findings: tuple[Finding, ...] = ()
     validation_report: ValidationReport | None = None
 
-
-class _Problem:
-    """Residuals and Jacobian of one measurement set against one model family."""
-
-    def __init__(self, nominal: RobotModel, meas: MeasurementSet, noise: Noise) -> None:
-        self.nominal = nominal
-        self.noise = noise
-        self.q_deg = meas.q_deg
-        self.q_rad = np.radians(meas.q_deg)
-        self.kinds = meas.kinds
-        self.chain = compile_chain(nominal)
-        self.index = self.chain.index_of()
-        self.values0 = nominal.parameter_vector(self.chain.names)
-        row_pose, row_comp = row_layout(meas.kinds)
-        self.row_pose, self.row_comp = row_pose, row_comp
-        self.sigma = noise.row_sigma(row_comp)
-        self.pos_rows = np.flatnonzero(row_comp < 3)
-        one_row = ~np.isin(meas.kinds, ("pose", "position"))
-        col = np.where(one_row[row_pose], 0, row_comp)
-        self.pos_pose = row_pose[self.pos_rows]
-        self.pos_comp = row_comp[self.pos_rows]
-        self.pos_value = meas.values[self.pos_pose, col[self.pos_rows]]
-        self.ori_rows = np.flatnonzero(row_comp >= 3)
-        self.pose_idx = np.flatnonzero(meas.kinds == "pose")
-        self.r_meas = matrix_from_rpy_rad(np.radians(meas.values[self.pose_idx, 3:6]))
-        # orientation row → position of its pose within pose_idx
-        where = np.full(len(meas.kinds), -1)
-        where[self.pose_idx] = np.arange(self.pose_idx.size)
-        self.ori_slot = where[row_pose[self.ori_rows]]
-        self.ori_comp = row_comp[self.ori_rows] - 3
-        self.n_rows = row_pose.size
-
-    def raw_residuals(self, model: RobotModel) -> np.ndarray:
-        """Unwhitened residual rows (mm, rad) of ``model``, shape (m,)."""
-        values = model.parameter_vector(self.chain.names)
-        return self._raw(values)
-
-    def _raw(self, values: np.ndarray) -> np.ndarray:
-        walk = walk_chain(self.chain, values, self.q_rad)
-        out = np.empty(self.n_rows)
-        out[self.pos_rows] = walk.origin[self.pos_comp, self.pos_pose] - self.pos_value
-        if self.ori_rows.size:
-            r_model = walk.axes[:, :, self.pose_idx].transpose(2, 1, 0)
-            dphi = rotation_error_rad(r_model, self.r_meas)
-            out[self.ori_rows] = dphi[self.ori_slot, self.ori_comp]
-        return out
-
-    def values_for(self, names: Sequence[str], theta: np.ndarray, base: np.ndarray) -> np.ndarray:
-        values = base.copy()
-        values[[self.index[n] for n in names]] = theta
-        return values
-
-    def model_for(self, values: np.ndarray) -> RobotModel:
-        return self.nominal.with_parameters(self.chain.names, values)
-
-    def whitened_jacobian(self, model: RobotModel, names: Sequence[str]) -> np.ndarray:
-        """``E_w`` (m, L) at ``model``."""
-        return error_propagation(model, self.q_deg, self.kinds, list(names), self.noise).E
-
-    def per_measurement(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Position residual norm (mm) and orientation angle (deg, NaN if none), each (N,)."""
-        n = len(self.kinds)
-        pos = np.sqrt(np.bincount(self.pos_pose, weights=raw[self.pos_rows] ** 2, minlength=n))
-        ori = np.full(n, np.nan)
-        if self.ori_rows.size:
-            ang = np.sqrt(
-                np.bincount(
-                    self.ori_slot, weights=raw[self.ori_rows] ** 2, minlength=len(self.pose_idx)
-                )
-            )
-            ori[self.pose_idx] = np.degrees(ang)
-        return pos, ori
-
-    def chi2_per_measurement(self, raw: np.ndarray) -> np.ndarray:
-        """Squared whitened residual summed over each measurement's rows, (N,)."""
-        return np.bincount(
-            self.row_pose, weights=(raw / self.sigma) ** 2, minlength=len(self.kinds)
-        )
+    @property
+    def converged(self) -> bool:
+        """Every fit met a tolerance of ``least_squares`` (``status == "converged"``)."""
+        return self.status == "converged"
 
 
-@dataclass
-class _Fit:
-    theta: np.ndarray
-    iterations: int
-    converged: bool
-    message: str
-
-
-def _least_squares(
-    prob: _Problem,
-    names: list[str],
-    theta0: np.ndarray,
-    base: np.ndarray,
-    loss: str,
-    f_scale: float,
-    max_iterations: int,
-    rows: np.ndarray | None = None,
-) -> _Fit:
-    """One nonlinear least-squares fit over ``names`` (internal units), other values ``base``."""
-
-    def fun(theta: np.ndarray) -> np.ndarray:
-        r = prob._raw(prob.values_for(names, theta, base)) / prob.sigma
-        return r if rows is None else r[rows]
-
-    def jac(theta: np.ndarray) -> np.ndarray:
-        model = prob.model_for(prob.values_for(names, theta, base))
-        e = prob.whitened_jacobian(model, names)
-        return e if rows is None else e[rows]
-
-    m = prob.n_rows if rows is None else rows.size
-    method = "lm" if loss == "linear" and m >= len(names) else "trf"
-    res = scipy.optimize.least_squares(
-        fun,
-        theta0,
-        jac=jac,
-        method=method,
-        loss=loss,
-        f_scale=f_scale,
-        x_scale="jac",
-        max_nfev=max_iterations,
-    )
-    if res.status < 0:  # improper input: a bug of ours, not the caller's
-        raise RuntimeError(f"least_squares failed: {res.message}")
-    njev = int(res.njev) if res.njev is not None else int(res.nfev)
-    return _Fit(res.x, njev, bool(res.status > 0), str(res.message))
-
-
-def _mad_scale(r_w: np.ndarray, dof_factor: float) -> float:
-    mad = float(np.median(np.abs(r_w - np.median(r_w))))
-    return max(_MAD_TO_SIGMA * mad * dof_factor, 1e-12)
+def _check_measurements(nominal: RobotModel, measurements: object, where: str) -> None:
+    if not isinstance(measurements, MeasurementSet):
+        raise EstimationError("expected a MeasurementSet", field=where)
+    try:
+        nominal.check_q(measurements.q_deg, where=f"{where}.q")
+    except ModelError as exc:
+        raise EstimationError(exc.message, field=exc.field) from None
 
 
 def _check_inputs(
     nominal: RobotModel,
     measurements: MeasurementSet,
+    validation: MeasurementSet | None,
     robust: str,
     max_iterations: int,
-    where: str = "measurements",
 ) -> None:
-    if not isinstance(measurements, MeasurementSet):
-        raise EstimationError(f"{where}: expected a MeasurementSet")
-    try:
-        nominal.check_q(measurements.q_deg, where=f"{where}.q")
-    except ModelError as exc:
-        raise EstimationError(str(exc)) from None
+    """Every input of :func:`calibrate` checked once (the fit's inner loops trust them)."""
+    _check_measurements(nominal, measurements, "measurements")
     if robust not in ROBUST_LOSSES:
-        raise EstimationError(f"robust: expected one of {list(ROBUST_LOSSES)}, got {robust!r}")
+        raise EstimationError(
+            f"expected one of {list(ROBUST_LOSSES)}, got {robust!r}", field="robust"
+        )
     if (
         isinstance(max_iterations, bool)
         or int(max_iterations) != max_iterations
         or max_iterations < 1
     ):
         raise EstimationError(
-            f"max_iterations: expected a positive integer, got {max_iterations!r}"
+            f"expected a positive integer, got {max_iterations!r}", field="max_iterations"
         )
+    if validation is not None:
+        _check_measurements(nominal, validation, "validation")
 
 
 def _format_dependency(dep: Dependency) -> str:
@@ -335,111 +215,44 @@ def _format_dependency(dep: Dependency) -> str:
 
 
 def _choose_parameters(
-    prob: _Problem, model: RobotModel, parameters: Sequence[str] | None
+    prob: CalibrationProblem, model: RobotModel, parameters: Sequence[str] | None
 ) -> tuple[list[str], bool]:
     """The parameter set at ``model`` and whether the caller fixed it."""
     if parameters is None:
         names = model.parameter_names()
         ident = identify(prob.whitened_jacobian(model, names), names)
         if ident.rank == 0:
-            raise EstimationError("measurements: these measurements identify no parameter")
+            raise EstimationError("these measurements identify no parameter", field="measurements")
         if ident.rank >= prob.n_rows:
             raise EstimationError(
-                f"measurements: {len(prob.kinds)} measurements give {prob.n_rows} rows, no more "
+                f"{len(prob.kinds)} measurements give {prob.n_rows} rows, no more "
                 f"than the {ident.rank} parameters they would identify: the rows, not the poses, "
-                "limit what is identified; add measurements (or give fewer 'parameters')"
+                "limit what is identified; add measurements (or give fewer 'parameters')",
+                field="measurements",
             )
         return list(ident.identifiable), False
     try:
         names = model.check_parameter_names(parameters)
     except ModelError as exc:
-        raise EstimationError(str(exc)) from None
+        raise EstimationError(exc.message, field=exc.field) from None
     if not names:
-        raise EstimationError("parameters: expected at least one parameter name")
+        raise EstimationError("expected at least one parameter name", field="parameters")
     if prob.n_rows < len(names):
         raise EstimationError(
-            f"measurements: {len(prob.kinds)} measurements give {prob.n_rows} rows, fewer than "
-            f"the {len(names)} parameters to estimate"
+            f"{len(prob.kinds)} measurements give {prob.n_rows} rows, fewer than "
+            f"the {len(names)} parameters to estimate",
+            field="measurements",
         )
     ident = identify(prob.whitened_jacobian(model, names), names)
     if ident.dependent:
         why = "; ".join(_format_dependency(d) for d in ident.dependent)
         raise EstimationError(
-            f"parameters: {list(ident.unidentifiable)} cannot be identified from these "
+            f"{list(ident.unidentifiable)} cannot be identified from these "
             f"measurements together with the others ({why}); drop them, or omit 'parameters' to "
-            "use the identifiable set"
+            "use the identifiable set",
+            field="parameters",
         )
     return names, True
-
-
-def _grown(
-    prob: _Problem, model: RobotModel, names: list[str], ident: Identifiability
-) -> list[str]:
-    """Parameters identifiable at ``model`` that add a direction to the columns of ``names``
-    (tried in the check's order; rank by the same rule as :func:`identify`), so that the
-    parameters already estimated stay estimated."""
-    candidates = [n for n in ident.identifiable if n not in names]
-    cols = names + candidates
-    e = prob.whitened_jacobian(model, cols)
-    kept = list(range(len(names)))
-    rank = identify(e[:, kept], names, ident.rtol).rank
-    added = []
-    for j in range(len(names), len(cols)):
-        trial = identify(e[:, kept + [j]], [cols[i] for i in kept + [j]], ident.rtol).rank
-        if trial > rank:
-            kept.append(j)
-            rank = trial
-            added.append(cols[j])
-    return added
-
-
-def _dependencies(
-    prob: _Problem, model: RobotModel, names: list[str], rtol: float = DEFAULT_RTOL
-) -> tuple[tuple[Dependency, ...], list[str]]:
-    """For every parameter not in ``names``: is its column (at ``model``) in the span of the
-    estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
-    dependent ones with their combinations, and the names of the others (held, not dependent)."""
-    all_names = model.parameter_names()
-    others = [n for n in all_names if n not in set(names)]
-    if not others:
-        return (), []
-    e = prob.whitened_jacobian(model, names + others)
-    norms = np.linalg.norm(e, axis=0)
-    norms = np.where(norms > rtol * norms.max(initial=0.0), norms, 0.0)
-    unit = e / np.where(norms > 0, norms, 1.0)
-    k = len(names)
-    coef, *_ = np.linalg.lstsq(unit[:, :k], unit[:, k:], rcond=None)
-    resid = np.linalg.norm(unit[:, k:] - unit[:, :k] @ coef, axis=0)
-    deps, held = [], []
-    for j, name in enumerate(others):
-        if norms[k + j] == 0.0:
-            deps.append(Dependency(name, (), ()))
-        elif resid[j] <= rtol:
-            c = coef[:, j]
-            big = np.flatnonzero(np.abs(c) > 1e-6)
-            deps.append(
-                Dependency(
-                    name,
-                    tuple(names[b] for b in big),
-                    tuple(float(c[b] * norms[k + j] / norms[b]) for b in big),
-                )
-            )
-        else:
-            held.append(name)
-    return tuple(deps), held
-
-
-def measurement_residuals(
-    model: RobotModel, measurements: MeasurementSet
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per measurement: position residual norm (mm) and orientation error angle (degrees, NaN
-    for kinds without orientation) of ``model``; each shape (N,)."""
-    prob = _Problem(model, measurements, Noise())
-    return prob.per_measurement(prob.raw_residuals(model))
-
-
-def _rms(x: np.ndarray) -> float:
-    return float(math.sqrt(float(np.mean(x**2)))) if x.size else 0.0
 
 
 def calibrate(
@@ -471,8 +284,8 @@ def calibrate(
     robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
-    criterion : ``"bic"`` or ``"aic"``, the information criterion that decides changes of the
-        default parameter set (:mod:`core.model_selection`).
+    criterion : ``"bic"``, ``"aic"`` or ``"rank"``: what decides changes of the default
+        parameter set (:mod:`core.model_selection`).
     drop : also drop parameters the criterion finds not worth estimating (default set only).
     holdout : a fraction of ``measurements`` held out (seeded by ``seed``) as validation.
     folds : k of a k-fold cross-validation of the chosen parameter set when no validation
@@ -493,12 +306,11 @@ def calibrate(
         source: ValidationSource = "validation"
         if holdout is not None:
             if validation is not None:
-                raise errors.EstimationError(
+                raise EstimationError(
                     "give either 'validation' measurements or a 'holdout' fraction, not both",
                     field="holdout",
                 )
-            if not isinstance(measurements, MeasurementSet):
-                raise errors.EstimationError("expected a MeasurementSet", field="measurements")
+            _check_measurements(nominal, measurements, "measurements")
             measurements, validation = holdout_split(measurements, holdout, seed)
             source = "holdout"
         result = _calibrate(
@@ -514,7 +326,7 @@ def calibrate(
         )
         if not assess:
             return result
-        return _assessed(
+        return with_assessment(
             result,
             nominal,
             measurements,
@@ -529,63 +341,260 @@ def calibrate(
         )
 
 
-def _refit(
-    nominal: RobotModel,
-    names: Sequence[str],
-    start: RobotModel,
-    noise: Noise | None,
+@dataclass
+class _Run:
+    """The state one calibration carries from step to step: the current parameter values
+    (internal units, every chain parameter), the estimated names, and the bookkeeping."""
+
+    base: np.ndarray
+    names: list[str]
+    iterations: int = 0
+    converged: bool = True
+    messages: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    selection: ModelSelection | None = None
+
+    def fit(self, prob: CalibrationProblem, loss: str, f_scale: float, max_iterations: int) -> None:
+        """One least-squares fit of ``names`` from the current values; the values move."""
+        theta = self.base[[prob.index[n] for n in self.names]]
+        fit = least_squares_fit(prob, self.names, theta, self.base, loss, f_scale, max_iterations)
+        self.iterations += fit.iterations
+        self.converged &= fit.converged
+        self.messages.append(fit.message)
+        self.base = prob.values_for(self.names, fit.theta, self.base)
+
+
+@dataclass(frozen=True)
+class _RobustFit:
+    """What the robust step leaves: residual rows (mm, rad), the robust scale s, the flagged
+    measurements and the residual rows of the others."""
+
+    raw: np.ndarray
+    scale: float
+    outliers: tuple[int, ...]
+    inlier_rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Statistics:
+    """Gauss–Markov statistics at the solution (module docstring)."""
+
+    s2: float
+    reduced_chi2: float
+    covariance: np.ndarray
+    std: np.ndarray
+    correlation: np.ndarray
+
+
+def _fit_and_grow(
+    prob: CalibrationProblem,
+    run: _Run,
+    fixed: bool,
     max_iterations: int,
-) -> Callable[[MeasurementSet], RobotModel]:
-    """Fit ``names`` (a fixed set) to a subset of the measurements, from ``start``'s values."""
-    weights = noise if noise is not None else Noise()
+    sigma_known: bool,
+    criterion: Criterion,
+    drop: bool,
+) -> RobotModel:
+    """Plain least squares; unless the parameters were given, the model selection decides
+    whether parameters identifiable at the estimate join the set (module docstring)."""
+    if fixed:
+        run.fit(prob, "linear", 1.0, max_iterations)
+        return prob.model_for(run.base)
+    selection, fits = select_for_problem(
+        prob, run.names, max_iterations, sigma_known, criterion=criterion, drop=drop
+    )
+    chosen = selection.fit
+    run.selection = selection
+    run.names = list(chosen.names)
+    run.base = chosen.state
+    run.iterations += sum(f.iterations for f in fits)
+    run.converged = chosen.converged  # rejected trials do not count
+    run.messages += [f.message for f in fits[:-1]] + [chosen.message]  # the chosen's last
+    grown = [
+        n for t in selection.trials[1:] if t.accepted and t.action == "grow" for n in t.changed
+    ]
+    if grown:
+        run.warnings.append(
+            "the measurements identify more parameters at the estimate than at the start; "
+            f"re-fitted with {grown} added ({criterion.upper()} improved)"
+        )
+    return prob.model_for(run.base)
 
-    def fit(subset: MeasurementSet) -> RobotModel:
-        prob = _Problem(nominal, subset, weights)
-        base = start.parameter_vector(prob.chain.names)
-        cols = [prob.index[n] for n in names]
-        out = _least_squares(prob, list(names), base[cols], base, "linear", 1.0, max_iterations)
-        return prob.model_for(prob.values_for(list(names), out.theta, base))
 
-    return fit
+def _robust_refit(
+    prob: CalibrationProblem,
+    run: _Run,
+    robust: str,
+    sigma_known: bool,
+    dof_factor: float,
+    max_iterations: int,
+) -> _RobustFit:
+    """Under a robust loss, the graduated Cauchy fits, the Huber fit and the outlier test
+    (module docstring); with ``robust="none"`` the plain solution, nothing flagged."""
+    raw = prob.raw_values(run.base)
+    if robust == "none":
+        return _RobustFit(raw, math.nan, (), np.arange(prob.n_rows))
+    # Graduated non-convexity: Cauchy fits with a scale that starts at the (normalized MAD)
+    # spread of the plain residuals, which carry the gross errors smeared over every row,
+    # and shrinks to the noise σ (σ known) or to the MAD of the inliers (σ unknown). This
+    # finds the inliers; a Huber fit then starts next to its own optimum.
+    scale = max(mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
+    for _ in range(MAX_ANNEALING):
+        run.fit(prob, "cauchy", ROBUST_SCALE["cauchy"] * scale, max_iterations)
+        raw = prob.raw_values(run.base)
+        new_scale = mad_scale(raw / prob.sigma, dof_factor)
+        if sigma_known:
+            new_scale = max(new_scale, 1.0)
+        if abs(new_scale - scale) <= 0.05 * scale:
+            break
+        scale = new_scale
+    if sigma_known:
+        scale = 1.0
+    if robust == "huber":
+        run.fit(prob, "huber", ROBUST_SCALE["huber"] * scale, max_iterations)
+        raw = prob.raw_values(run.base)
+        if not sigma_known:
+            scale = mad_scale(raw / prob.sigma, dof_factor)
+    chi2 = prob.chi2_per_measurement(raw)
+    k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
+    limit = scale**2 * scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)
+    flagged = np.flatnonzero(chi2 > limit)
+    inlier_rows = np.flatnonzero(~np.isin(prob.row_pose, flagged))
+    return _RobustFit(raw, scale, tuple(int(i) for i in flagged), inlier_rows)
 
 
-def _assessed(
-    result: CalibrationResult,
-    nominal: RobotModel,
-    measurements: MeasurementSet,
-    parameters: Sequence[str] | None,
-    noise: Noise | None,
+def _statistics(
+    prob: CalibrationProblem,
+    model: RobotModel,
+    run: _Run,
+    robust_fit: _RobustFit,
+    robust: str,
+    sigma_known: bool,
+) -> _Statistics:
+    """``C = s² (J_wᵀ J_w)⁻¹`` over the inlier rows, with s per the module docstring."""
+    names, rows = run.names, robust_fit.inlier_rows
+    e_w = prob.whitened_jacobian(model, names)[rows]
+    r_w = (robust_fit.raw / prob.sigma)[rows]
+    dof_in = rows.size - len(names)
+    reduced_chi2 = float(np.sum(r_w**2) / dof_in) if dof_in > 0 else math.nan
+    if sigma_known:
+        s2 = 1.0
+        if dof_in > 0 and reduced_chi2 > 4.0:
+            run.warnings.append(
+                f"the residuals are {math.sqrt(reduced_chi2):.3g}× the given noise σ: the model "
+                "or the noise figure is wrong (standard errors assume the given σ)"
+            )
+    elif robust != "none":
+        s2 = robust_fit.scale**2
+    elif dof_in > 0:
+        s2 = reduced_chi2
+    else:
+        s2 = math.nan
+        run.warnings.append(
+            "as many rows as parameters and no noise given: standard errors cannot be estimated"
+        )
+    _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
+    if sv.size < len(names) or sv.min() <= sv.max() * 1e-12:
+        run.warnings.append(
+            "the parameters are not identifiable at the solution (EᵀE singular): standard "
+            "errors and correlations are undefined (NaN)"
+        )
+        cov = np.full((len(names), len(names)), np.nan)
+    else:
+        cov = s2 * (vt.T / sv**2) @ vt
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std, std)
+    np.fill_diagonal(corr, 1.0)
+    return _Statistics(s2, reduced_chi2, cov, std, corr)
+
+
+def _estimates(
+    nominal: RobotModel, model: RobotModel, names: list[str], std: np.ndarray
+) -> tuple[ParameterEstimate, ...]:
+    """Nominal, estimate and standard error per name, in interface units (mm, degrees)."""
+    nominal_vec = nominal.parameter_vector(names)
+    est_vec = model.parameter_vector(names)
+    out = []
+    for i, name in enumerate(names):
+        to_shown = math.degrees if name.split(".", 1)[1] in ANGLE_FIELDS else float
+        out.append(
+            ParameterEstimate(
+                name, to_shown(nominal_vec[i]), to_shown(est_vec[i]), to_shown(std[i])
+            )
+        )
+    return tuple(out)
+
+
+def _result(
+    prob: CalibrationProblem,
+    model: RobotModel,
+    run: _Run,
+    robust_fit: _RobustFit,
+    stats: _Statistics,
     robust: str,
     validation: MeasurementSet | None,
-    source: ValidationSource,
-    folds: int | None,
-    seed: int,
-    max_iterations: int,
+    start: float,
 ) -> CalibrationResult:
-    """The result with its validation, misconfiguration findings and verdict
-    (:func:`core.assessment.assess_calibration`)."""
-    start = time.perf_counter()
-    refit = _refit(nominal, result.parameters, result.model, noise, max_iterations)
-    a = assess_calibration(
-        nominal,
-        measurements,
-        result,
-        noise,
-        parameters=None if parameters is None else result.parameters,
-        robust=robust != "none",
-        validation=validation,
-        source=source,
-        folds=folds,
-        seed=seed,
-        refit=refit,
+    """The :class:`CalibrationResult`: dependencies, residuals before/after, validation RMS,
+    the 3σ note under plain least squares, status and message."""
+    nominal, names, raw, s2 = prob.nominal, run.names, robust_fit.raw, stats.s2
+    outliers = robust_fit.outliers
+    deps, held = dependencies_at(prob, model, names)
+    if held and run.selection is None:  # default set: the selection's trials say why
+        run.warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
+    before_pos, before_ori = prob.per_measurement(prob.raw_values(prob.values0))
+    after_pos, after_ori = prob.per_measurement(raw)
+    inlier_mask = np.ones(len(prob.kinds), dtype=bool)
+    inlier_mask[list(outliers)] = False
+    val_rms = val_before = None
+    if validation is not None:
+        vp = CalibrationProblem(nominal, validation, prob.noise)
+        val_rms = rms(vp.per_measurement(vp.raw_values(run.base))[0])
+        val_before = rms(vp.per_measurement(vp.raw_values(vp.values0))[0])
+    if robust == "none":
+        big = prob.chi2_per_measurement(raw) / (s2 if math.isfinite(s2) and s2 > 0 else 1.0)
+        k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
+        n_big = int(np.sum(big > scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)))
+        if n_big:
+            run.warnings.append(
+                f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
+            )
+    status: Status = "converged" if run.converged else "iteration_limit"
+    message = (
+        f"estimated {len(names)} parameters from {len(prob.kinds)} measurements "
+        f"({prob.n_rows} rows) in {len(run.messages)} fit(s): {run.messages[-1]}"
     )
-    return replace(
-        result,
-        verdict=a.verdict,
-        findings=a.diagnosis.findings,
-        validation_report=a.validation,
-        warnings=a.diagnosis.warnings + result.warnings,
-        elapsed_s=result.elapsed_s + time.perf_counter() - start,
+    if run.selection is not None and len(run.selection.trials) > 1:
+        message += f"; parameter set: {run.selection.describe()}"
+    return CalibrationResult(
+        model=model,
+        estimates=_estimates(nominal, model, names, stats.std),
+        parameters=tuple(names),
+        unidentifiable=tuple(d.name for d in deps),
+        dependencies=deps,
+        correlation=stats.correlation,
+        covariance=stats.covariance,
+        residuals_before=before_pos,
+        residuals_after=after_pos,
+        orientation_before_deg=before_ori,
+        orientation_after_deg=after_ori,
+        rms_before_mm=rms(before_pos),
+        rms_after_mm=rms(after_pos),
+        max_before_mm=float(before_pos.max()),
+        max_after_mm=float(after_pos.max()),
+        rms_after_inliers_mm=rms(after_pos[inlier_mask]),
+        validation_rms_mm=val_rms,
+        validation_rms_before_mm=val_before,
+        outliers=outliers,
+        sigma_scale=float(math.sqrt(s2)) if math.isfinite(s2) else math.nan,
+        reduced_chi2=stats.reduced_chi2,
+        iterations=run.iterations,
+        status=status,
+        message=message,
+        elapsed_s=time.perf_counter() - start,
+        warnings=tuple(run.warnings),
+        selection=run.selection,
     )
 
 
@@ -600,240 +609,22 @@ def _calibrate(
     criterion: Criterion = "bic",
     drop: bool = False,
 ) -> CalibrationResult:
+    """:func:`calibrate` in its steps: check, choose the parameters, fit (and grow the set),
+    robust re-fit and outliers, statistics, result."""
     start = time.perf_counter()
-    _check_inputs(nominal, measurements, robust, max_iterations)
-    if validation is not None:
-        _check_inputs(nominal, validation, robust, max_iterations, where="validation")
+    _check_inputs(nominal, measurements, validation, robust, max_iterations)
     sigma_known = noise is not None
-    weights = noise if noise is not None else Noise()
-    prob = _Problem(nominal, measurements, weights)
-    warnings: list[str] = []
-
+    prob = CalibrationProblem(nominal, measurements, noise if noise is not None else Noise())
     names, fixed = _choose_parameters(prob, nominal, parameters)
-    fits: list[_Fit] = []
-
-    def fit_names(trial: list[str], previous: FitSummary | None) -> FitSummary:
-        start_values = prob.values0.copy()  # parameters not estimated stay at nominal
-        cols = [prob.index[n] for n in trial]
-        if previous is not None:
-            start_values[cols] = previous.state[cols]
-        fit = _least_squares(
-            prob, trial, start_values[cols], start_values, "linear", 1.0, max_iterations
-        )
-        fits.append(fit)
-        values = prob.values_for(trial, fit.theta, start_values)
-        r_w = prob._raw(values) / prob.sigma
-        e_w = prob.whitened_jacobian(prob.model_for(values), trial)
-        _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
-        if sv.size < len(trial) or sv.min() <= sv.max() * 1e-12:
-            cov = np.full((len(trial), len(trial)), np.nan)
-        else:
-            cov = (vt.T / sv**2) @ vt
-        return FitSummary(
-            names=tuple(trial),
-            rss=float(r_w @ r_w),
-            n_rows=prob.n_rows,
-            converged=fit.converged,
-            iterations=fit.iterations,
-            delta=values[cols] - prob.values0[cols],
-            unscaled_covariance=cov,
-            state=values,
-            message=fit.message,
-        )
-
-    def grow(summary: FitSummary) -> list[str]:
-        at = prob.model_for(summary.state)
-        all_names = at.parameter_names()
-        ident = identify(prob.whitened_jacobian(at, all_names), all_names)
-        if ident.rank <= len(summary.names):
-            return []
-        return _grown(prob, at, list(summary.names), ident)
-
-    if fixed:
-        chosen = fit_names(names, None)
-        selection = None
-    else:
-        selection = select_model(
-            names, fit_names, grow, sigma_known, criterion=criterion, drop=drop
-        )
-        chosen = selection.fit
-        grown = [t for t in selection.trials[1:] if t.accepted and t.action == "grow"]
-        if grown:
-            warnings.append(
-                f"the measurements identify more parameters at the estimate than at the start; "
-                f"re-fitted with {[n for t in grown for n in t.changed]} added "
-                f"({criterion.upper()} improved)"
-            )
-    names = list(chosen.names)
-    base = chosen.state
-    model = prob.model_for(base)
-    iterations = sum(f.iterations for f in fits)
-    # The result reports the chosen fit's convergence: rejected trials do not count.
-    converged = chosen.converged
-    messages = [f.message for f in fits[:-1]] + [chosen.message]  # the chosen fit's last
-
-    n_rows = prob.n_rows
-    dof = n_rows - len(names)
-    dof_factor = math.sqrt(n_rows / dof) if dof > 0 else 1.0
-    inliers_rows = np.arange(n_rows)
-    outliers: tuple[int, ...] = ()
-    raw = prob._raw(base)
+    run = _Run(base=prob.values0.copy(), names=names)
+    model = _fit_and_grow(prob, run, fixed, max_iterations, sigma_known, criterion, drop)
+    dof = prob.n_rows - len(run.names)
+    dof_factor = math.sqrt(prob.n_rows / dof) if dof > 0 else 1.0
+    robust_fit = _robust_refit(prob, run, robust, sigma_known, dof_factor, max_iterations)
     if robust != "none":
-        # Graduated non-convexity: Cauchy fits with a scale that starts at the (normalized MAD)
-        # spread of the plain residuals, which carry the gross errors smeared over every row,
-        # and shrinks to the noise σ (σ known) or to the MAD of the inliers (σ unknown). This
-        # finds the inliers; a Huber fit then starts next to its own optimum.
-        scale = max(_mad_scale(raw / prob.sigma, dof_factor), 1.0 if sigma_known else 0.0)
-        for _ in range(MAX_ANNEALING):
-            theta = base[[prob.index[n] for n in names]]
-            fit = _least_squares(
-                prob,
-                names,
-                theta,
-                base,
-                "cauchy",
-                ROBUST_SCALE["cauchy"] * scale,
-                max_iterations,
-            )
-            iterations += fit.iterations
-            converged &= fit.converged
-            messages.append(fit.message)
-            base = prob.values_for(names, fit.theta, base)
-            raw = prob._raw(base)
-            new_scale = _mad_scale(raw / prob.sigma, dof_factor)
-            if sigma_known:
-                new_scale = max(new_scale, 1.0)
-            if abs(new_scale - scale) <= 0.05 * scale:
-                break
-            scale = new_scale
-        if sigma_known:
-            scale = 1.0
-        if robust == "huber":
-            theta = base[[prob.index[n] for n in names]]
-            fit = _least_squares(
-                prob, names, theta, base, "huber", ROBUST_SCALE["huber"] * scale, max_iterations
-            )
-            iterations += fit.iterations
-            converged &= fit.converged
-            messages.append(fit.message)
-            base = prob.values_for(names, fit.theta, base)
-            raw = prob._raw(base)
-            if not sigma_known:
-                scale = _mad_scale(raw / prob.sigma, dof_factor)
-        model = prob.model_for(base)
-        chi2 = prob.chi2_per_measurement(raw)
-        k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
-        limit = scale**2 * scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)
-        flagged = np.flatnonzero(chi2 > limit)
-        outliers = tuple(int(i) for i in flagged)
-        inliers_rows = np.flatnonzero(~np.isin(prob.row_pose, flagged))
-
-    # Statistics at the solution.
-    e_w = prob.whitened_jacobian(model, names)[inliers_rows]
-    r_w = (raw / prob.sigma)[inliers_rows]
-    dof_in = inliers_rows.size - len(names)
-    reduced_chi2 = float(np.sum(r_w**2) / dof_in) if dof_in > 0 else math.nan
-    if sigma_known:
-        s2 = 1.0
-        if dof_in > 0 and reduced_chi2 > 4.0:
-            warnings.append(
-                f"the residuals are {math.sqrt(reduced_chi2):.3g}× the given noise σ: the model "
-                "or the noise figure is wrong (standard errors assume the given σ)"
-            )
-    elif robust != "none":
-        s2 = scale**2
-    elif dof_in > 0:
-        s2 = reduced_chi2
-    else:
-        s2 = math.nan
-        warnings.append(
-            "as many rows as parameters and no noise given: standard errors cannot be estimated"
-        )
-    _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
-    if sv.size < len(names) or sv.min() <= sv.max() * 1e-12:
-        warnings.append(
-            "the parameters are not identifiable at the solution (EᵀE singular): standard "
-            "errors and correlations are undefined (NaN)"
-        )
-        cov = np.full((len(names), len(names)), np.nan)
-    else:
-        cov = s2 * (vt.T / sv**2) @ vt
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(std, std)
-    np.fill_diagonal(corr, 1.0)
-
-    estimates = []
-    nominal_vec = nominal.parameter_vector(names)
-    est_vec = model.parameter_vector(names)
-    for i, name in enumerate(names):
-        to_shown = math.degrees if name.split(".", 1)[1] in ANGLE_FIELDS else float
-        estimates.append(
-            ParameterEstimate(
-                name, to_shown(nominal_vec[i]), to_shown(est_vec[i]), to_shown(std[i])
-            )
-        )
-
-    deps, held = _dependencies(prob, model, names)
-    unident = tuple(d.name for d in deps)
-    if held and fixed:
-        warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
-
-    before_pos, before_ori = prob.per_measurement(prob._raw(prob.values0))
-    after_pos, after_ori = prob.per_measurement(raw)
-    inlier_mask = np.ones(len(prob.kinds), dtype=bool)
-    inlier_mask[list(outliers)] = False
-
-    val_rms = val_before = None
-    if validation is not None:
-        vp = _Problem(nominal, validation, weights)
-        val_rms = _rms(vp.per_measurement(vp._raw(base))[0])
-        val_before = _rms(vp.per_measurement(vp._raw(vp.values0))[0])
-    if robust == "none":
-        big = prob.chi2_per_measurement(raw) / (s2 if math.isfinite(s2) and s2 > 0 else 1.0)
-        k = np.bincount(prob.row_pose, minlength=len(prob.kinds))
-        n_big = int(np.sum(big > scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)))
-        if n_big:
-            warnings.append(
-                f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
-            )
-    status = "converged" if converged else "max_iterations"
-    message = (
-        f"estimated {len(names)} parameters from {len(prob.kinds)} measurements ({n_rows} rows)"
-        f" in {len(messages)} fit(s): {messages[-1]}"
-    )
-    if selection is not None and len(selection.trials) > 1:
-        message += f"; parameter set: {selection.describe()}"
-    return CalibrationResult(
-        model=model,
-        estimates=tuple(estimates),
-        parameters=tuple(names),
-        unidentifiable=unident,
-        dependencies=deps,
-        correlation=corr,
-        covariance=cov,
-        residuals_before=before_pos,
-        residuals_after=after_pos,
-        orientation_before_deg=before_ori,
-        orientation_after_deg=after_ori,
-        rms_before_mm=_rms(before_pos),
-        rms_after_mm=_rms(after_pos),
-        max_before_mm=float(before_pos.max()),
-        max_after_mm=float(after_pos.max()),
-        rms_after_inliers_mm=_rms(after_pos[inlier_mask]),
-        validation_rms_mm=val_rms,
-        validation_rms_before_mm=val_before,
-        outliers=outliers,
-        sigma_scale=float(math.sqrt(s2)) if math.isfinite(s2) else math.nan,
-        reduced_chi2=reduced_chi2,
-        iterations=iterations,
-        converged=converged,
-        status=status,
-        message=message,
-        elapsed_s=time.perf_counter() - start,
-        warnings=tuple(warnings),
-        selection=selection,
-    )
+        model = prob.model_for(run.base)
+    stats = _statistics(prob, model, run, robust_fit, robust, sigma_known)
+    return _result(prob, model, run, robust_fit, stats, robust, validation, start)
 
 
 def predicted_tcp_rms_mm(
@@ -858,5 +649,5 @@ def predicted_tcp_rms_mm(
     return predicted_rms_mm(e_w, j_eval)
 
 
-# Keep MeasurementError importable from here too: the HTTP layer maps both to 422.
-__all__ += ["MeasurementError"]
+#: The problem class under its former private name (tests and older callers).
+_Problem = CalibrationProblem

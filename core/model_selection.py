@@ -37,6 +37,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from core.calibration_problem import CalibrationProblem, Fit, grown_parameters, least_squares_fit
+from core.identifiability import identify
 from core.vocabulary import Outcome
 
 #: Rounds of grow (and drop) at most.
@@ -229,3 +231,56 @@ def select_model(
         trials=tuple(trials),
         criterion=criterion,
     )
+
+
+def select_for_problem(
+    prob: CalibrationProblem,
+    start: Sequence[str],
+    max_iterations: int,
+    sigma_known: bool,
+    criterion: Criterion = "bic",
+    drop: bool = False,
+) -> tuple[ModelSelection, list[Fit]]:
+    """:func:`select_model` on a calibration problem: each set fitted by plain least squares
+    from the previous set's solution (parameters not estimated at nominal), growth proposals
+    from the identifiability at the solution (:func:`core.calibration_problem.
+    grown_parameters`). Returns the selection and every fit made, in order."""
+    fits: list[Fit] = []
+
+    def fit(names: list[str], previous: FitSummary | None) -> FitSummary:
+        values0 = prob.values0.copy()  # parameters not estimated stay at nominal
+        cols = [prob.index[n] for n in names]
+        if previous is not None:
+            values0[cols] = previous.state[cols]
+        out = least_squares_fit(prob, names, values0[cols], values0, "linear", 1.0, max_iterations)
+        fits.append(out)
+        values = prob.values_for(names, out.theta, values0)
+        r_w = prob.raw_values(values) / prob.sigma
+        e_w = prob.whitened_jacobian(prob.model_for(values), names)
+        _, sv, vt = np.linalg.svd(e_w, full_matrices=False)
+        if sv.size < len(names) or sv.min() <= sv.max() * 1e-12:
+            cov = np.full((len(names), len(names)), np.nan)
+        else:
+            cov = (vt.T / sv**2) @ vt
+        return FitSummary(
+            names=tuple(names),
+            rss=float(r_w @ r_w),
+            n_rows=prob.n_rows,
+            converged=out.converged,
+            iterations=out.iterations,
+            delta=values[cols] - prob.values0[cols],
+            unscaled_covariance=cov,
+            state=values,
+            message=out.message,
+        )
+
+    def grow(summary: FitSummary) -> list[str]:
+        at = prob.model_for(summary.state)
+        all_names = at.parameter_names()
+        ident = identify(prob.whitened_jacobian(at, all_names), all_names)
+        if ident.rank <= len(summary.names):
+            return []
+        return grown_parameters(prob, at, list(summary.names), ident)
+
+    selection = select_model(start, fit, grow, sigma_known, criterion=criterion, drop=drop)
+    return selection, fits

@@ -10,15 +10,18 @@ depend on the units and on the scaling.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
-from core.jacobian import error_propagation, pose_jacobian
-from core.measurements import Noise
+from core.jacobian import pose_blocks, stacked_jacobian
+from core.measurements import Noise, check_kinds, row_layout
 from core.robot import RobotModel
+from core.vocabulary import Outcome
 
 #: Singular values below this fraction of σ_1 count as zero (rank deficiency, not noise).
 RANK_RTOL = 1e-12
@@ -54,7 +57,7 @@ def indices_from_singular_values(singular_values: np.ndarray, n_poses: int) -> I
     """All indices from the singular values (any order) of E over ``n_poses`` poses."""
     s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if s.size == 0:
-        raise ValueError("singular_values: E has no columns")
+        raise InputError("E has no columns", field="singular_values")
     # Rounding-level singular values are zeros: E is rank-deficient, not barely observable.
     s = np.where(s > RANK_RTOL * s[0], s, 0.0)
     smin, smax = float(s[-1]), float(s[0])
@@ -83,11 +86,11 @@ def observability_indices(E: np.ndarray, n_poses: int, scale: np.ndarray | None 
     """
     E = np.asarray(E, dtype=float)
     if E.ndim != 2:
-        raise ValueError(f"E: expected a 2-D array, got shape {E.shape}")
+        raise InputError(f"expected a 2-D array, got shape {E.shape}", field="E")
     if scale is not None:
         scale = np.asarray(scale, dtype=float)
         if scale.shape != (E.shape[1],) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ValueError(f"scale: expected {E.shape[1]} positive finite numbers")
+            raise InputError(f"expected {E.shape[1]} positive finite numbers", field="scale")
         E = E * scale[None, :]
     s = np.linalg.svd(E, compute_uv=False)
     if s.size < E.shape[1]:  # fewer rows than columns: the missing σ are 0
@@ -115,7 +118,9 @@ def parameter_covariance(E_w: np.ndarray) -> np.ndarray:
     """``C = (E_wᵀ E_w)⁻¹`` for whitened E (units: parameter units squared), via SVD."""
     u, s, vt = np.linalg.svd(np.asarray(E_w, dtype=float), full_matrices=False)
     if s.size == 0 or s.min() <= s.max() * 1e-13:
-        raise ValueError("E: the parameters are not identifiable from these rows (EᵀE singular)")
+        raise IdentifiabilityInputError(
+            "the parameters are not identifiable from these rows (EᵀE singular)", field="E"
+        )
     return (vt.T / s**2) @ vt
 
 
@@ -133,7 +138,7 @@ def predicted_rms_mm(E_w: np.ndarray, J_eval_position: np.ndarray) -> float:
 
 
 @dataclass(frozen=True)
-class PoseAssessment:
+class PoseAssessment(Outcome):
     """How well a pose set observes the parameters (``assess_poses``).
 
     Attributes
@@ -144,6 +149,9 @@ class PoseAssessment:
     predicted_rms_mm : Cramér–Rao RMS TCP position error over the evaluation poses (the
         measured poses unless others were given), mm; None without noise.
     n_poses, n_rows : M and the number of stacked rows.
+
+    Outcome fields: ``status`` is ``"converged"`` (a direct computation); ``message`` says how
+    many parameters the poses identify; ``elapsed_s``.
     """
 
     indices: Indices
@@ -179,28 +187,42 @@ def assess_poses(
     noise : row noise; whitens E and enables the Cramér–Rao prediction.
     eval_q_deg : poses (P, n) over which to predict the RMS error; default the measured poses.
     """
+    start = time.perf_counter()
     names = (
         model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
     )
-    ep = error_propagation(model, q_deg, kinds, names, noise)
-    ident = identify(ep.E, names)
+    if not names:
+        raise InputError("expected at least one parameter name", field="parameters")
+    q = model.check_q(q_deg)
+    kinds_arr = check_kinds(kinds, q.shape[0])
+    row_pose, row_comp = row_layout(kinds_arr)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    E_all, _ = stacked_jacobian(model, q, names, row_pose, row_comp, sigma)
+    n_poses = int(q.shape[0])
+    ident = identify(E_all, names)
     if parameters is not None and ident.unidentifiable:
         raise IdentifiabilityError(ident, "parameters")
     if not ident.identifiable:
         raise IdentifiabilityError(ident, "poses")
     column = {n: i for i, n in enumerate(names)}
-    E = ep.E[:, [column[n] for n in ident.identifiable]]
-    indices = observability_indices(E, ep.n_poses)
+    E = E_all[:, [column[n] for n in ident.identifiable]]
+    indices = observability_indices(E, n_poses)
     predicted = None
     if noise is not None and indices.O3 > 0:
-        q_eval = model.check_q(q_deg if eval_q_deg is None else eval_q_deg, "eval_q")
-        J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
+        q_eval = q if eval_q_deg is None else model.check_q(eval_q_deg, "eval_q")
+        J_eval = pose_blocks(model, q_eval, ident.identifiable, orientation=False)[0]
         predicted = predicted_rms_mm(E, J_eval)
     return PoseAssessment(
         indices=indices,
         parameters=ident.identifiable,
         identifiability=ident,
         predicted_rms_mm=predicted,
-        n_poses=ep.n_poses,
+        n_poses=n_poses,
         n_rows=int(E.shape[0]),
+        status="converged",
+        message=(
+            f"{len(ident.identifiable)} of {len(names)} parameters identified by {n_poses}"
+            f" poses ({E.shape[0]} rows)"
+        ),
+        elapsed_s=time.perf_counter() - start,
     )

@@ -17,9 +17,6 @@ from app.convert import (
     check_count,
     check_joint_counts,
     core_noise,
-    dependencies_out,
-    finite_or_none,
-    floats,
     parameter_names,
     unique_ids,
 )
@@ -29,11 +26,14 @@ from app.errors import InputError, NotFoundError, at
 from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
-from app.schemas.common import Noise, RobotRef, StoredList
-from core.estimation import calibrate
+from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
+from app.schemas.observability import ObservabilityResponse
+from core.errors import InputError as CoreInputError
+from core.estimation import CalibrationResult, calibrate
 from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
+from core.model_selection import Criterion
 from core.robot import RobotModel
 from core.validation import holdout_mask
 
@@ -59,8 +59,15 @@ class Job:
     holdout: float | None = None
     folds: int | None = None
     seed: int = 0
-    criterion: str = "bic"
+    criterion: Criterion = "bic"
     drop: bool = False
+
+    def fitted(self) -> np.ndarray:
+        """Indices of the measurements the core fits (all but a holdout part)."""
+        n = len(self.ids)
+        if self.holdout is None:
+            return np.arange(n)
+        return np.flatnonzero(~holdout_mask(n, self.holdout, self.seed))
 
 
 def measurement_set(
@@ -76,7 +83,7 @@ def measurement_set(
     return ms, ids
 
 
-def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
+def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
     """Calibrate, then the observability of the measured set for the estimated parameters."""
     result = calibrate(
         job.nominal,
@@ -86,178 +93,63 @@ def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
         robust=job.robust,
         validation=job.validation,
         max_iterations=job.max_iterations,
-        criterion=job.criterion,  # type: ignore[arg-type]
+        criterion=job.criterion,
         drop=job.drop,
         holdout=job.holdout,
         folds=None if job.validation is not None or job.holdout is not None else job.folds,
         seed=job.seed,
     )
     analysis, note = None, None
+    fitted = job.measurements.subset(job.fitted())
     try:
         analysis = observability(
             result.model,
-            job.measurements.q_deg,
-            job.measurements.kinds,
+            fitted.q_deg,
+            fitted.kinds,
             list(result.parameters),
             job.noise,
         )
-    except ValueError as exc:  # stated in the result, never hidden
+    except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
     return result, analysis, note
 
 
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
-def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> dict[str, Any]:
-    """The response body (without id, created_at, robot_id) of a core ``CalibrationResult``."""
+async def run_job(
+    job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
+) -> CalibrationResponse:
+    """Calibrate, store the calibrated robot and the result (committed), return the response."""
+    with at():
+        result, analysis, note = await runner.run("calibration", _compute, job)
     robot = result.model.to_dict()
     if job.name is not None:
         robot["name"] = job.name
-    fitted = np.arange(len(job.ids))
-    if job.holdout is not None:  # the core fitted the part holdout_mask keeps
-        fitted = np.flatnonzero(~holdout_mask(len(job.ids), job.holdout, job.seed))
-    ids = [job.ids[i] for i in fitted]
-    kinds = [str(job.measurements.kinds[i]) for i in fitted]
-    outliers = {int(i) for i in result.outliers}
-    before, after = floats(result.residuals_before), floats(result.residuals_after)
-    o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
-    return {
-        "robot": robot,
-        "nominal": job.nominal.to_dict(),
-        "nominal_robot_id": job.nominal_robot_id,
-        "estimates": [
-            {
-                "name": e.name,
-                "nominal": float(e.nominal),
-                "estimate": float(e.estimate),
-                "std": finite_or_none(e.std),
-            }
-            for e in result.estimates
-        ],
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "dependencies": dependencies_out(result.dependencies),
-        "correlation": floats(result.correlation),
-        "indices": None if analysis is None else analysis["indices"],
-        "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
-        "residuals": [
-            {
-                "id": ids[i],
-                "measure": kinds[i],
-                "before_mm": before[i],
-                "after_mm": after[i],
-                "orientation_before_deg": o_before[i],
-                "orientation_after_deg": o_after[i],
-                "outlier": i in outliers,
-            }
-            for i in range(len(ids))
-        ],
-        "rms_before_mm": float(result.rms_before_mm),
-        "rms_after_mm": float(result.rms_after_mm),
-        "max_before_mm": float(result.max_before_mm),
-        "max_after_mm": float(result.max_after_mm),
-        "rms_after_inliers_mm": _opt(result.rms_after_inliers_mm),
-        "validation_rms_mm": _opt(result.validation_rms_mm),
-        "validation_rms_before_mm": _opt(result.validation_rms_before_mm),
-        "outliers": [ids[i] for i in sorted(outliers)],
-        "n_measurements": len(ids),
-        "robust": job.robust,
-        "sigma_scale": _opt(result.sigma_scale),
-        "reduced_chi2": _opt(result.reduced_chi2),
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "status": str(result.status),
-        "message": str(result.message),
-        "elapsed_s": float(result.elapsed_s),
-        "warnings": [str(w) for w in result.warnings],
-        **assessment_body(result),
-    }
-
-
-def assessment_body(result: Any) -> dict[str, Any]:
-    """``verdict``, ``findings``, ``validation`` and ``model_selection`` of a core result."""
-    verdict = result.verdict
-    report = result.validation_report
-    selection = result.selection
-    return {
-        "verdict": None
-        if verdict is None
-        else {
-            "grade": verdict.grade,
-            "reasons": list(verdict.reasons),
-            "checks": [
-                {
-                    "name": c.name,
-                    "severity": c.severity,
-                    "value": _opt(c.value),
-                    "threshold": _opt(c.threshold),
-                    "reason": c.reason,
-                }
-                for c in verdict.checks
-            ],
-        },
-        "findings": [
-            {"code": f.code, "message": f.message, "evidence": float(f.evidence)}
-            for f in result.findings
-        ],
-        "validation": None
-        if report is None
-        else {
-            "source": report.source,
-            "n_measurements": int(report.n_measurements),
-            "rms_before_mm": _opt(report.rms_before_mm),
-            "rms_after_mm": _opt(report.rms_after_mm),
-            "max_before_mm": _opt(report.max_before_mm),
-            "max_after_mm": _opt(report.max_after_mm),
-            "folds": int(report.folds),
-            "fold_rms_mm": [_opt(v) for v in report.fold_rms_mm],
-        },
-        "model_selection": []
-        if selection is None
-        else [
-            {
-                "action": t.action,
-                "changed": list(t.changed),
-                "n_parameters": int(t.n_parameters),
-                "criterion": _opt(t.criterion),
-                "converged": bool(t.converged),
-                "accepted": bool(t.accepted),
-            }
-            for t in selection.trials
-        ],
-    }
-
-
-async def run_job(
-    job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
-) -> dict[str, Any]:
-    """Calibrate, store the calibrated robot and the result (committed), return the body."""
-    with at():
-        result, analysis, note = await runner.run("calibration", _compute, job)
-    body = calibration_body(job, result, analysis)
-    if note is not None:
-        body["warnings"].append(note)
     calibration_id = new_id()
     robot_id = f"cal-{calibration_id}"
-    await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
-    out = {
-        "id": calibration_id,
-        "created_at": datetime.now(UTC).isoformat(),
-        "robot_id": robot_id,
-        **body,
-    }
-    out = finite_json(out)
-    await in_thread(store.put_result, "calibration", calibration_id, request, out)
-    return out
+    await in_thread(store.put_robot, robot, robot_id, "calibration")
+    response = CalibrationResponse.from_result(
+        result,
+        id=calibration_id,
+        created_at=datetime.now(UTC).isoformat(),
+        robot=robot,
+        robot_id=robot_id,
+        nominal=job.nominal,
+        nominal_robot_id=job.nominal_robot_id,
+        ids=[job.ids[i] for i in job.fitted()],  # a holdout part is not fitted
+        kinds=[str(job.measurements.kinds[i]) for i in job.fitted()],
+        robust=job.robust,
+        analysis=analysis,
+        notes=() if note is None else (note,),
+    )
+    stored = finite_json(response.model_dump(mode="json"))
+    await in_thread(store.put_result, "calibration", calibration_id, request, stored)
+    return response
 
 
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
 @offloaded_body
 async def create_calibration(
     body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """Estimate the parameters from measurements; the result and the calibrated robot are
     stored (committed) before the response returns."""
     check_count(
@@ -312,7 +204,15 @@ async def create_calibration_csv(
             " Measurement ids are the row indices '0', '1', ..."
         ),
     ],
-    robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
+    robot_id: Annotated[
+        str,
+        Form(
+            min_length=1,
+            max_length=64,
+            pattern=IDENTIFIER_PATTERN,
+            description="Id of the stored nominal robot.",
+        ),
+    ],
     parameters: Annotated[
         str | None,
         Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
@@ -333,7 +233,7 @@ async def create_calibration_csv(
         int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
     ] = 5,
     seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
+from app.responses import finite_or_none, floats
 from app.schemas.common import (
     Indices,
     Measure,
@@ -16,12 +18,17 @@ from app.schemas.common import (
     PoseId,
     Robot,
     RobotRef,
+    RobustLoss,
     Strict,
     with_example,
 )
-from app.schemas.observability import Dependency
+from app.schemas.observability import Dependency, ObservabilityResponse
+from core.estimation import CalibrationResult
+from core.robot import RobotModel
+from core.validation import ValidationReport
+from core.verdict import Verdict as CoreVerdict
 
-Robust = Literal["none", "huber", "cauchy"]
+Robust = RobustLoss
 
 
 @lru_cache(maxsize=1)
@@ -161,6 +168,24 @@ class Verdict(BaseModel):
     reasons: list[str] = Field(description="One sentence per check, worst first.")
     checks: list[Check] = Field(description="The checks.")
 
+    @classmethod
+    def from_core(cls, verdict: CoreVerdict) -> Verdict:
+        """The schema of a :class:`core.verdict.Verdict`."""
+        return cls(
+            grade=verdict.grade,
+            reasons=list(verdict.reasons),
+            checks=[
+                Check(
+                    name=c.name,
+                    severity=c.severity,
+                    value=None if c.value is None else finite_or_none(c.value),
+                    threshold=None if c.threshold is None else finite_or_none(c.threshold),
+                    reason=c.reason,
+                )
+                for c in verdict.checks
+            ],
+        )
+
 
 class Finding(BaseModel):
     """A misconfiguration detector that fired."""
@@ -171,7 +196,7 @@ class Finding(BaseModel):
         "'implausible_change'."
     )
     message: str = Field(description="What looks wrong and what to check.")
-    evidence: float = Field(description="The figure behind it (e.g. χ² improvement factor).")
+    evidence: float | None = Field(description="The figure behind it (χ² improvement, …).")
 
 
 class ValidationFigures(BaseModel):
@@ -187,6 +212,20 @@ class ValidationFigures(BaseModel):
     max_after_mm: float | None = Field(description="Largest with the calibrated model, mm.")
     folds: int = Field(description="k of the cross-validation (1 otherwise).")
     fold_rms_mm: list[float | None] = Field(description="RMS after per fold (CV only), mm.")
+
+    @classmethod
+    def from_core(cls, report: ValidationReport) -> ValidationFigures:
+        """The schema of a :class:`core.validation.ValidationReport`."""
+        return cls(
+            source=report.source,
+            n_measurements=int(report.n_measurements),
+            rms_before_mm=finite_or_none(report.rms_before_mm),
+            rms_after_mm=finite_or_none(report.rms_after_mm),
+            max_before_mm=finite_or_none(report.max_before_mm),
+            max_after_mm=finite_or_none(report.max_after_mm),
+            folds=int(report.folds),
+            fold_rms_mm=[finite_or_none(v) for v in report.fold_rms_mm],
+        )
 
 
 class SelectionTrial(BaseModel):
@@ -234,8 +273,11 @@ class CalibrationResponse(BaseModel):
     sigma_scale: float | None = Field(description="Noise scale s of the statistics.")
     reduced_chi2: float | None = Field(description="Σ r_w²/(m − L) (≈ 1 when σ and model fit).")
     iterations: int = Field(description="Jacobian evaluations over all fits.")
-    converged: bool = Field(description="Every fit met its tolerance.")
-    status: str = Field(description="'converged' or 'max_iterations'.")
+    converged: bool = Field(description="Every fit met its tolerance (status 'converged').")
+    status: str = Field(
+        description="'converged', or 'iteration_limit' when a fit used up 'max_iterations'"
+        " (calibrations stored before 0.2 may say 'max_iterations')."
+    )
     message: str = Field(description="What happened, in words.")
     elapsed_s: float = Field(description="Engine time, seconds.")
     warnings: list[str] = Field(
@@ -253,3 +295,103 @@ class CalibrationResponse(BaseModel):
     model_selection: list[SelectionTrial] = Field(
         default_factory=list, description="Parameter sets tried (default set only)."
     )
+
+    @classmethod
+    def from_result(
+        cls,
+        result: CalibrationResult,
+        *,
+        id: str,
+        created_at: str,
+        robot: dict[str, Any],
+        robot_id: str,
+        nominal: RobotModel,
+        nominal_robot_id: str | None,
+        ids: Sequence[str],
+        kinds: Sequence[str],
+        robust: str,
+        analysis: ObservabilityResponse | None,
+        notes: Sequence[str] = (),
+    ) -> CalibrationResponse:
+        """The response of a core :class:`core.estimation.CalibrationResult`: ``robot`` the
+        calibrated model as stored under ``robot_id``, ``ids``/``kinds`` of the measurements in
+        request order, ``analysis`` the observability of the measured set (or None), ``notes``
+        extra warnings. Non-finite numbers become null (app.responses)."""
+        outliers = {int(i) for i in result.outliers}
+        before, after = floats(result.residuals_before), floats(result.residuals_after)
+        o_before = floats(result.orientation_before_deg)
+        o_after = floats(result.orientation_after_deg)
+        return cls(
+            id=id,
+            created_at=created_at,
+            robot=Robot.model_validate(robot),
+            robot_id=robot_id,
+            nominal=Robot.model_validate(nominal.to_dict()),
+            nominal_robot_id=nominal_robot_id,
+            estimates=[
+                Estimate(
+                    name=e.name,
+                    nominal=float(e.nominal),
+                    estimate=float(e.estimate),
+                    std=finite_or_none(e.std),
+                )
+                for e in result.estimates
+            ],
+            parameters=list(result.parameters),
+            unidentifiable=list(result.unidentifiable),
+            dependencies=[Dependency.from_core(d) for d in result.dependencies],
+            correlation=floats(result.correlation),
+            indices=None if analysis is None else analysis.indices,
+            predicted_rms_mm=None if analysis is None else analysis.predicted_rms_mm,
+            residuals=[
+                Residual(
+                    id=ids[i],
+                    measure=str(kinds[i]),
+                    before_mm=before[i],
+                    after_mm=after[i],
+                    orientation_before_deg=o_before[i],
+                    orientation_after_deg=o_after[i],
+                    outlier=i in outliers,
+                )
+                for i in range(len(ids))
+            ],
+            rms_before_mm=float(result.rms_before_mm),
+            rms_after_mm=float(result.rms_after_mm),
+            max_before_mm=float(result.max_before_mm),
+            max_after_mm=float(result.max_after_mm),
+            rms_after_inliers_mm=finite_or_none(result.rms_after_inliers_mm),
+            validation_rms_mm=finite_or_none(result.validation_rms_mm),
+            validation_rms_before_mm=finite_or_none(result.validation_rms_before_mm),
+            outliers=[ids[i] for i in sorted(outliers)],
+            n_measurements=len(ids),
+            robust=robust,
+            sigma_scale=finite_or_none(result.sigma_scale),
+            reduced_chi2=finite_or_none(result.reduced_chi2),
+            iterations=int(result.iterations),
+            converged=result.converged,
+            status=result.status,
+            message=result.message,
+            elapsed_s=float(result.elapsed_s),
+            warnings=[*result.warnings, *notes],
+            verdict=None if result.verdict is None else Verdict.from_core(result.verdict),
+            findings=[
+                Finding(code=f.code, message=f.message, evidence=finite_or_none(f.evidence))
+                for f in result.findings
+            ],
+            validation=None
+            if result.validation_report is None
+            else ValidationFigures.from_core(result.validation_report),
+            model_selection=[]
+            if result.selection is None
+            else [
+                SelectionTrial(
+                    action=t.action,
+                    changed=list(t.changed),
+                    n_parameters=int(t.n_parameters),
+                    criterion=finite_or_none(t.criterion),
+                    converged=bool(t.converged),
+                    accepted=bool(t.accepted),
+                )
+                for t in result.selection.trials
+            ],
+        )

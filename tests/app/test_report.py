@@ -16,7 +16,7 @@ import pytest
 from PIL import Image
 
 from app.report import render_calibration_report
-from app.routers.calibrations import assessment_body
+from app.schemas.calibrations import CalibrationResponse
 from core.estimation import calibrate
 from core.jacobian import error_propagation
 from core.measurements import Noise
@@ -25,6 +25,24 @@ from core.robot import load_example
 from core.simulation import simulate_measurements
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _assessment(result, nominal, ids, kinds) -> dict:
+    """The verdict, findings, validation and model-selection keys of the stored response."""
+    body = CalibrationResponse.from_result(
+        result,
+        id="cal-test-1",
+        created_at="2026-12-13T20:00:00Z",
+        robot=result.model.to_dict(),
+        robot_id="cal-x",
+        nominal=nominal,
+        nominal_robot_id=None,
+        ids=ids,
+        kinds=kinds,
+        robust="none",
+        analysis=None,
+    ).model_dump(mode="json")
+    return {k: body[k] for k in ("verdict", "findings", "validation", "model_selection")}
 
 
 def _stored_calibration() -> dict:
@@ -79,7 +97,7 @@ def _stored_calibration() -> dict:
         "status": result.status,
         "message": result.message,
         "warnings": list(result.warnings),
-        **assessment_body(result),
+        **_assessment(result, nominal, [str(i) for i in range(len(q))], list(kinds)),
     }
 
 
