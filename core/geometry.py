@@ -32,6 +32,8 @@ from core.frames import matrix_from_rpy_rad
 
 #: Squared length (mm²) under which a segment is treated as a point.
 _POINT_EPS = 1e-12
+#: Bounds closer than this (mm) are taken as the exact distance.
+_BOUND_TOL_MM = 1e-9
 
 
 class GeometryError(InputError):
@@ -188,6 +190,46 @@ def segment_box_distance(p: np.ndarray, q: np.ndarray, box: Box) -> np.ndarray:
     t = np.clip(vertex, t_lo, t_hi)
     f = quad * t * t + 2.0 * lin * t + const
     return np.sqrt(np.maximum(f.min(axis=-1), 0.0))
+
+
+def least_box_gap(p: np.ndarray, q: np.ndarray, radius: np.ndarray, box: Box) -> np.ndarray:
+    """Per pose, the least surface gap ``min_s (dist(segment_s, box) − radius_s)`` in mm.
+
+    Same value as the exact kernel over every segment, but :func:`segment_box_distance` runs
+    only where it can change the minimum: ``norm(slab gaps)`` bounds a segment's distance from
+    below (every point's excess over a slab is at least the segment's gap to it) and its nearer
+    endpoint from above; a segment whose lower bound is not below the pose's least upper bound,
+    or whose bounds agree, needs no exact evaluation (most of them, for floors and far boxes).
+
+    Parameters
+    ----------
+    p, q : arrays, shape (S, N, 3), segment endpoints, mm, base frame.
+    radius : array, shape (S,), mm.
+    box : the obstacle.
+
+    Returns
+    -------
+    array, shape (N,), mm (negative: penetration by up to the radius).
+    """
+    lp, lq = box.to_local(p), box.to_local(q)
+    h = box.half_mm
+    lo, hi = np.minimum(lp, lq), np.maximum(lp, lq)
+    slab = np.maximum(np.maximum(lo - h, -h - hi), 0.0)
+    r = np.asarray(radius, dtype=float)[:, None]
+    lower = np.sqrt(np.einsum("snk,snk->sn", slab, slab)) - r
+    ep = np.maximum(np.abs(lp) - h, 0.0)
+    eq = np.maximum(np.abs(lq) - h, 0.0)
+    upper = (
+        np.sqrt(np.minimum(np.einsum("snk,snk->sn", ep, ep), np.einsum("snk,snk->sn", eq, eq))) - r
+    )
+    best = upper.min(axis=0)  # (N,)
+    refine = (lower < best[None, :]) & (upper - lower > _BOUND_TOL_MM)
+    gap = upper.copy()
+    s_idx, n_idx = np.nonzero(refine)
+    if s_idx.size:
+        exact = segment_box_distance(p[s_idx, n_idx], q[s_idx, n_idx], box)
+        gap[s_idx, n_idx] = exact - r[s_idx, 0]
+    return gap.min(axis=0)
 
 
 def point_box_distance(points: np.ndarray, box: Box) -> np.ndarray:

@@ -9,6 +9,7 @@ from core.geometry import (
     Box,
     GeometryError,
     check_radii,
+    least_box_gap,
     point_box_distance,
     segment_box_distance,
     segment_distance,
@@ -139,3 +140,16 @@ def test_radii() -> None:
     assert err.value.field == "link_radii_mm[1]"
     with pytest.raises(GeometryError):
         check_radii([1, 2], 3, "link_radii_mm")
+
+
+def test_least_box_gap_equals_the_exact_minimum_over_segments() -> None:
+    rng = np.random.default_rng(11)
+    p = rng.uniform(-400, 400, size=(7, 500, 3))
+    q = p + rng.normal(size=(7, 500, 3)) * 150
+    radius = rng.uniform(0, 40, 7)
+    for box in (
+        Box(min_mm=(-2000, -2000, -600), max_mm=(2000, 2000, -400)),
+        Box(min_mm=(0, -50, -50), max_mm=(100, 50, 50), frame_rpy_deg=(10, 20, 30)),
+    ):
+        want = (segment_box_distance(p, q, box) - radius[:, None]).min(axis=0)
+        np.testing.assert_allclose(least_box_gap(p, q, radius, box), want, atol=1e-9)
