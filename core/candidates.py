@@ -14,15 +14,20 @@ or a sequence of kinds that is cycled over the candidates (``["pose", "position"
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import qmc
 
+from core.errors import InputError
+from core.feasibility import REASONS, Cell, check_poses
+from core.instrument import Jig, check_kinds_measurable
 from core.kinematics import tcp_positions
 from core.measurements import KINDS, check_kinds
 from core.robot import RobotModel
+from core.vocabulary import Outcome
 
 #: Default cap on joint readings tried per requested candidate when a TCP box is given.
 DRAWS_PER_CANDIDATE = 200
@@ -189,4 +194,120 @@ def generate_candidates(
         generated=n,
         draws=draws,
         warnings=tuple(warnings),
+    )
+
+
+class InfeasibleCellError(InputError):
+    """Too few measurable poses exist within the draw budget (the cell is too restrictive)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class FeasibleCandidates(Outcome):
+    """Candidate poses the cell can measure (:func:`core.feasibility.check_poses` passed).
+
+    q_deg : array (N, n), degrees; kinds : array (N,); tcp_mm : array (N, 3), base frame, mm.
+    requested : the ``count`` asked for; draws : joint readings drawn in all.
+    rejected : {reason: draws rejected for it (first failing reason)}, every reason present.
+    """
+
+    q_deg: np.ndarray
+    kinds: np.ndarray
+    tcp_mm: np.ndarray
+    requested: int
+    draws: int
+    rejected: dict[str, int]
+
+
+def generate_feasible_candidates(
+    model: RobotModel,
+    count: int,
+    cell: Cell,
+    kinds: str | Sequence[str] | None = None,
+    seed: int | None = None,
+    box_min_mm: Sequence[float] | None = None,
+    box_max_mm: Sequence[float] | None = None,
+    max_draws: int | None = None,
+) -> FeasibleCandidates:
+    """``count`` quasi-random poses that pass every check of ``cell`` (and the TCP box).
+
+    Joint readings come from one scrambled Sobol' sequence over the joint limits, in batches
+    that double (the total stays a power of 2, keeping Sobol' balance); every batch is checked
+    at once with :func:`core.feasibility.check_poses` and the measurable poses kept, in draw
+    order, until ``count`` are found.
+
+    Parameters
+    ----------
+    model : the robot.
+    count : measurable candidates wanted (≥ 1).
+    cell : link radii, obstacles, clearance and instrument.
+    kinds : measurement kind(s) (:func:`expand_kinds`); default ``"position"``, or the jig's
+        measured coordinates cycled when the instrument is a :class:`core.instrument.Jig`.
+    seed : Sobol' scrambling seed (same seed, same candidates).
+    box_min_mm, box_max_mm : optional TCP box (mm, base frame); outside counts as ``range``.
+    max_draws : readings drawn at most (default ``DRAWS_PER_CANDIDATE · count``, ≥ 10,000).
+
+    Raises
+    ------
+    InfeasibleCellError (field ``count``) when fewer than ``count`` measurable poses were found
+    within ``max_draws``, with the rejected counts by reason in the message.
+    """
+    start = time.perf_counter()
+    if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 1:
+        raise InfeasibleCellError(f"expected a positive integer, got {count!r}", "count")
+    count = int(count)
+    box = _check_box(box_min_mm, box_max_mm)
+    if max_draws is None:
+        max_draws = max(DRAWS_PER_CANDIDATE * count, 10_000)
+    if isinstance(max_draws, bool) or not isinstance(max_draws, int | np.integer):
+        raise InfeasibleCellError(f"expected a positive integer, got {max_draws!r}", "max_draws")
+    if max_draws < count:
+        raise InfeasibleCellError(
+            f"expected at least count ({count}), got {max_draws}", "max_draws"
+        )
+    if kinds is None:
+        kinds = list(cell.instrument.measures) if isinstance(cell.instrument, Jig) else "position"
+    kinds_arr = expand_kinds(kinds, count)
+    check_kinds_measurable(kinds_arr, cell.instrument)
+    limits = model.joint_limits_deg()
+    sampler = qmc.Sobol(d=model.n_joints, scramble=True, seed=np.random.default_rng(seed))
+    rejected = dict.fromkeys(REASONS, 0)
+    kept_q: list[np.ndarray] = []
+    found = draws = 0
+    while found < count and draws < max_draws:
+        log2 = max(_BATCH_LOG2, (draws.bit_length() - 1) if draws else 0)
+        unit = sampler.random_base2(log2)[: max_draws - draws]
+        draws += unit.shape[0]
+        q_b = qmc.scale(unit, limits[:, 0], limits[:, 1])
+        check = check_poses(model, q_b, cell)
+        ok = check.feasible
+        if box is not None:
+            tcp_b = tcp_positions(model, q_b)
+            outside = ok & ~np.all((tcp_b >= box[0]) & (tcp_b <= box[1]), axis=1)
+            ok = ok & ~outside
+            rejected["range"] += int(outside.sum())
+        for reason, n in check.counts.items():
+            rejected[reason] += n
+        kept_q.append(q_b[ok])
+        found += int(ok.sum())
+    q = np.concatenate(kept_q)[:count]
+    if q.shape[0] < count:
+        why = ", ".join(f"{r} {n}" for r, n in rejected.items() if n)
+        raise InfeasibleCellError(
+            f"only {q.shape[0]} of {count} poses are measurable after {draws} draws "
+            f"(rejected: {why}); move the instrument or obstacles, reduce link radii or "
+            "clearance, or ask for fewer",
+            "count",
+        )
+    # Rejections beyond the last kept pose are counted too: they were drawn and checked.
+    return FeasibleCandidates(
+        q_deg=q,
+        kinds=kinds_arr,
+        tcp_mm=tcp_positions(model, q),
+        requested=count,
+        draws=draws,
+        rejected=rejected,
+        status="converged",
+        message=f"{count} measurable poses from {draws} draws",
+        elapsed_s=time.perf_counter() - start,
+        warnings=check.warnings,
     )

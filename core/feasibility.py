@@ -126,6 +126,10 @@ class Feasibility(Outcome):
     exempt_pairs: tuple[tuple[int, int], ...] = ()
     exempt_obstacles: tuple[tuple[str, int], ...] = ()
 
+    def rejected(self, ids: Sequence[str]) -> list[tuple[str, str]]:
+        """``(id, reason)`` of every pose that fails, in pose order (``ids`` one per pose)."""
+        return [(str(ids[i]), str(self.reason[i])) for i in np.flatnonzero(~self.feasible)]
+
 
 @dataclass(frozen=True)
 class _Tested:

@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from scipy.stats import qmc
 
-from core.candidates import expand_kinds, generate_candidates
+from core.candidates import (
+    InfeasibleCellError,
+    expand_kinds,
+    generate_candidates,
+    generate_feasible_candidates,
+)
+from core.feasibility import Cell, check_poses
+from core.geometry import Box
+from core.instrument import InstrumentError, Jig, Tracker
 from core.kinematics import tcp_positions
 from core.robot import load_example
 
@@ -88,3 +96,52 @@ def test_bad_arguments_name_the_field():
         generate_candidates(model, 5, box_min_mm=[0, np.nan, 0], box_max_mm=[1, 1, 1])
     with pytest.raises(ValueError, match="max_draws"):
         generate_candidates(model, 5, box_min_mm=[0, 0, 0], box_max_mm=[1, 1, 1], max_draws=2)
+
+
+# ---------------------------------------------------------------- candidates the cell can measure
+def _cell():
+
+    return Cell(
+        link_radii_mm=[80, 60, 50, 45, 45, 40],
+        obstacles=(
+            Box(min_mm=(-2000, -2000, -700), max_mm=(2000, 2000, -500), name="floor"),
+            Box(min_mm=(350, -250, -500), max_mm=(750, 250, -150), name="fixture"),
+        ),
+        clearance_mm=10.0,
+        instrument=Tracker(position_mm=(2500, 0, 200), reflector_axis=(0, 0, 1)),
+    )
+
+
+def test_feasible_candidates_all_pass_and_rejections_are_counted() -> None:
+
+    model = load_example("seed")
+    cell = _cell()
+    out = generate_feasible_candidates(model, 300, cell, kinds="xyz", seed=4)
+    assert out.q_deg.shape == (300, 6)
+    assert check_poses(model, out.q_deg, cell).feasible.all()
+    assert out.kinds[:3].tolist() == ["x", "y", "z"]
+    # Every draw is either kept (up to the count) or rejected for one reason.
+    assert sum(out.rejected.values()) + 300 <= out.draws
+    assert out.rejected["facing"] > 0 and out.rejected["joint_limits"] == 0
+    again = generate_feasible_candidates(model, 300, cell, kinds="xyz", seed=4)
+    np.testing.assert_array_equal(again.q_deg, out.q_deg)
+
+
+def test_feasible_candidates_draws_are_bounded_with_a_clear_error() -> None:
+
+    # A tracker 100 km away is out of its 40 m range for every pose.
+    cell = Cell(instrument=Tracker(position_mm=(1e8, 0, 0)))
+    with pytest.raises(InfeasibleCellError) as err:
+        generate_feasible_candidates(load_example("seed"), 5, cell, max_draws=5000)
+    assert err.value.field == "count"
+    assert "range 5000" in err.value.message
+
+
+def test_feasible_candidates_jig_measures_its_coordinates() -> None:
+
+    jig = Jig(box_min_mm=(0, -600, 0), box_max_mm=(900, 600, 900), measures=("x", "z"))
+    out = generate_feasible_candidates(load_example("seed"), 20, Cell(instrument=jig), seed=1)
+    assert out.kinds[:4].tolist() == ["x", "z", "x", "z"]
+    assert np.all((out.tcp_mm >= [0, -600, 0]) & (out.tcp_mm <= [900, 600, 900]))
+    with pytest.raises(InstrumentError):
+        generate_feasible_candidates(load_example("seed"), 5, Cell(instrument=jig), kinds="y")
