@@ -1,0 +1,239 @@
+"""The measuring order: selected poses in the order that minimizes the robot's travel time.
+
+Travel time between two poses is joint-space, every joint moving at once at its speed limit:
+``t(a, b) = max_i |q_a,i − q_b,i| / v_i`` (seconds; degrees and degrees per second). The order
+is a shortest Hamiltonian path (or a tour through the home pose when one is given: home → poses
+→ home), solved with Google OR-Tools' routing library — a deterministic first solution
+(``PATH_CHEAPEST_ARC``) improved by guided local search within a time limit (Voudouris & Tsang's
+GLS, OR-Tools' recommended metaheuristic for TSPs). An open path is the classic TSP with one
+extra dummy node at zero cost to every pose.
+
+Each move of the order is checked for collision at interpolated joint readings (straight lines
+in joint space, steps of at most ``step_deg`` on every joint) with
+:func:`core.feasibility.collision_free`; a colliding move is priced up and the order solved
+again (up to :data:`REPAIR_ROUNDS` times); moves that still collide are reported.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+from core.errors import InputError
+from core.feasibility import Cell, collision_free
+from core.robot import RobotModel
+from core.vocabulary import Outcome
+
+#: Integer costs for the solver: travel seconds × this (0.1 ms resolution).
+COST_SCALE = 10_000
+#: Default joint speed limit (degrees per second) when none is given.
+DEFAULT_JOINT_SPEED_DEG_S = 90.0
+#: Largest joint step (degrees) between the interpolated readings of a checked move.
+DEFAULT_STEP_DEG = 2.0
+#: Times a colliding move is priced up and the order re-solved.
+REPAIR_ROUNDS = 3
+#: Price of a colliding move, in multiples of the longest collision-free move.
+_COLLISION_PRICE = 100.0
+
+
+class OrderingError(InputError):
+    """Ordering inputs are malformed (speeds, home pose, time limit)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeasuringOrder(Outcome):
+    """The poses in measuring order.
+
+    order : array (M,), indices into the given poses, in measuring order.
+    travel_s : estimated travel time of that order (home → … → home when ``home`` was given).
+    given_travel_s : travel time of the poses in the given order (same home rule).
+    move_s : array, travel time of each move of the order (M − 1 moves, or M + 1 with a home).
+    colliding_moves : (from, to) pose indices of moves that collide at an interpolated step
+        (−1 stands for the home pose); empty when every move is clear or no cell was given.
+    checked_steps : interpolated readings checked for collision.
+    """
+
+    order: np.ndarray
+    travel_s: float
+    given_travel_s: float
+    move_s: np.ndarray
+    colliding_moves: tuple[tuple[int, int], ...] = ()
+    checked_steps: int = 0
+
+    @property
+    def improvement(self) -> float:
+        """Fraction of the given order's travel time saved (0.25: 25 % shorter)."""
+        return 1.0 - self.travel_s / self.given_travel_s if self.given_travel_s > 0 else 0.0
+
+
+def travel_times(q_deg: np.ndarray, speeds_deg_s: np.ndarray) -> np.ndarray:
+    """Pairwise travel times ``max_i |Δq_i| / v_i`` (s), shape (M, M), from (M, n) readings."""
+    return np.max(np.abs(q_deg[:, None, :] - q_deg[None, :, :]) / speeds_deg_s, axis=2)
+
+
+def path_time(times: np.ndarray, path: Sequence[int]) -> float:
+    """Sum of ``times`` along consecutive nodes of ``path``."""
+    path = np.asarray(path, dtype=int)
+    return float(times[path[:-1], path[1:]].sum()) if path.size > 1 else 0.0
+
+
+def _check_speeds(speeds: Sequence[float] | float | None, n: int) -> np.ndarray:
+    value = DEFAULT_JOINT_SPEED_DEG_S if speeds is None else speeds
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise OrderingError("expected numbers (degrees per second)", "joint_speed_deg_s") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise OrderingError(
+            f"expected one speed per joint ({n}) or one for all, got {arr.size}",
+            "joint_speed_deg_s",
+        )
+    bad = np.flatnonzero(~np.isfinite(arr) | (arr <= 0))
+    if bad.size:
+        raise OrderingError(
+            f"expected a positive finite speed, got {arr[bad[0]]}",
+            f"joint_speed_deg_s[{int(bad[0])}]",
+        )
+    return arr
+
+
+def _solve(costs: np.ndarray, time_limit_s: float, solution_limit: int | None) -> list[int]:
+    """A tour from node 0 back to node 0 through every node (OR-Tools routing, one vehicle)."""
+    n = costs.shape[0]
+    if n <= 2:
+        return list(range(n)) + [0]
+    manager = pywrapcp.RoutingIndexManager(n, 1, 0)
+    routing = pywrapcp.RoutingModel(manager)
+    matrix = np.rint(costs * COST_SCALE).astype(np.int64).tolist()
+    transit = routing.RegisterTransitMatrix(matrix)
+    routing.SetArcCostEvaluatorOfAllVehicles(transit)
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    )
+    params.time_limit.FromMilliseconds(max(1, round(1000 * time_limit_s)))
+    if solution_limit is not None:
+        params.solution_limit = solution_limit
+    solution = routing.SolveWithParameters(params)
+    if solution is None:  # cannot happen for a complete graph; a defect if it does
+        raise RuntimeError(f"OR-Tools found no tour (status {routing.status()})")
+    tour = []
+    index = routing.Start(0)
+    while not routing.IsEnd(index):
+        tour.append(manager.IndexToNode(index))
+        index = solution.Value(routing.NextVar(index))
+    return tour + [0]
+
+
+def _moves_clear(
+    model: RobotModel, cell: Cell, starts: np.ndarray, ends: np.ndarray, step_deg: float
+) -> tuple[np.ndarray, int]:
+    """Whether each straight joint-space move (K, n) → (K, n) is collision-free at every step."""
+    steps = np.maximum(1, np.ceil(np.max(np.abs(ends - starts), axis=1) / step_deg)).astype(int)
+    move = np.repeat(np.arange(starts.shape[0]), steps + 1)
+    offset = np.concatenate([np.arange(s + 1) / s for s in steps])  # 0 … 1 per move
+    q = starts[move] + offset[:, None] * (ends[move] - starts[move])
+    ok = collision_free(model, q, cell)
+    return np.logical_and.reduceat(ok, np.r_[0, np.cumsum(steps + 1)[:-1]]), int(q.shape[0])
+
+
+def order_poses(
+    q_deg: np.ndarray,
+    joint_speed_deg_s: Sequence[float] | float | None = None,
+    home_deg: Sequence[float] | None = None,
+    time_limit_s: float = 1.0,
+    model: RobotModel | None = None,
+    cell: Cell | None = None,
+    step_deg: float = DEFAULT_STEP_DEG,
+    solution_limit: int | None = None,
+) -> MeasuringOrder:
+    """Order poses (M, n) for the least joint-space travel time (module docstring).
+
+    Parameters
+    ----------
+    q_deg : array, shape (M, n), joint readings in degrees, in the given (e.g. selection) order.
+    joint_speed_deg_s : speed limit per joint (or one for all), degrees per second.
+    home_deg : optional home pose (n,), degrees: the order starts and ends there.
+    time_limit_s : wall-clock budget of each OR-Tools search, seconds (> 0).
+    model, cell : when both are given, every move is checked for collision (module docstring).
+    step_deg : largest joint step between checked readings of a move, degrees (> 0).
+    solution_limit : stop each search after this many solutions (reproducible runs).
+    """
+    start = time.perf_counter()
+    q = np.asarray(q_deg, dtype=float)
+    if q.ndim != 2 or q.shape[0] == 0 or not np.all(np.isfinite(q)):
+        raise OrderingError(f"expected finite readings, shape (M ≥ 1, n), got {q.shape}", "q")
+    m, n = q.shape
+    speeds = _check_speeds(joint_speed_deg_s, n)
+    if not (isinstance(time_limit_s, int | float) and 0 < time_limit_s < float("inf")):
+        raise OrderingError(f"expected a positive number, got {time_limit_s!r}", "time_limit_s")
+    if not (isinstance(step_deg, int | float) and step_deg > 0):
+        raise OrderingError(f"expected a positive number, got {step_deg!r}", "step_deg")
+    home = None
+    if home_deg is not None:
+        home = np.asarray(home_deg, dtype=float)
+        if home.shape != (n,) or not np.all(np.isfinite(home)):
+            raise OrderingError(f"expected {n} finite joint readings (degrees)", "home")
+    # Node 0 is the home pose, or a dummy at zero cost to all (an open path); poses are 1..M.
+    nodes = q if home is None else np.vstack([home, q])
+    times = travel_times(nodes, speeds)
+    if home is None:
+        times = np.pad(times, ((1, 0), (1, 0)))
+    given = [0, *range(1, m + 1), 0]
+    costs = times.copy()
+    colliding: set[tuple[int, int]] = set()
+    checked = rounds = 0
+    while True:
+        tour = _solve(costs, time_limit_s, solution_limit)
+        if model is None or cell is None:
+            break
+        arcs = [(a, b) for a, b in zip(tour[:-1], tour[1:], strict=True)]
+        if home is None:
+            arcs = [(a, b) for a, b in arcs if a and b]  # the dummy's arcs are not moves
+        if not arcs:
+            break
+        src = np.array([a for a, _ in arcs])
+        dst = np.array([b for _, b in arcs])
+        full = q if home is None else np.vstack([home, q])
+        shift = 1 if home is None else 0
+        clear, n_steps = _moves_clear(model, cell, full[src - shift], full[dst - shift], step_deg)
+        checked += n_steps
+        bad = [arcs[i] for i in np.flatnonzero(~clear)]
+        colliding = set(bad)
+        if not bad or rounds == REPAIR_ROUNDS:
+            break
+        price = _COLLISION_PRICE * max(float(times.max()), 1.0 / COST_SCALE)
+        for a, b in bad:
+            costs[a, b] = costs[b, a] = price
+        rounds += 1
+    order = np.array([node - 1 for node in tour if node], dtype=int)
+    path = tour if home is not None else tour[1:-1]
+    move_s = np.array([times[a, b] for a, b in zip(path[:-1], path[1:], strict=True)])
+    warnings = []
+    if colliding:
+        warnings.append(
+            f"{len(colliding)} move(s) of the order collide at an interpolated step; move "
+            "through an intermediate pose there"
+        )
+    travel = path_time(times, path)
+    given_path = given if home is not None else given[1:-1]
+    return MeasuringOrder(
+        order=order,
+        travel_s=travel,
+        given_travel_s=path_time(times, given_path),
+        move_s=move_s,
+        colliding_moves=tuple(sorted((a - 1, b - 1) for a, b in colliding)),
+        checked_steps=checked,
+        status="time_limit" if solution_limit is None else "iteration_limit",
+        message=f"{m} poses ordered: {travel:.2f} s of travel",
+        iterations=rounds + 1,
+        elapsed_s=time.perf_counter() - start,
+        warnings=tuple(warnings),
+    )
