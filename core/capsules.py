@@ -50,6 +50,18 @@ class LinkCapsules:
     tool_axes: np.ndarray
     n_links: int
 
+    def take(self, poses: np.ndarray) -> LinkCapsules:
+        """The capsules of a subset of the poses (indices or a boolean mask)."""
+        return LinkCapsules(
+            start=self.start[:, poses],
+            end=self.end[:, poses],
+            link=self.link,
+            radius=self.radius,
+            tcp=self.tcp[poses],
+            tool_axes=self.tool_axes[poses],
+            n_links=self.n_links,
+        )
+
     def tool_point(self, local_mm: np.ndarray) -> np.ndarray:
         """A point fixed in the tool frame (mm, (3,)) in the base frame, shape (N, 3)."""
         return self.tcp + self.tool_axes @ np.asarray(local_mm, dtype=float)

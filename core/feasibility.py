@@ -110,8 +110,10 @@ class Feasibility(Outcome):
     counts : {reason: number of poses whose first failing reason it is}, every reason present.
     distance_mm : array (N,), reflector–tracker distance (NaN without a tracker).
     facing_deg : array (N,), angle between the opening axis and the beam (NaN without a tracker).
-    self_clearance_mm : array (N,), least gap between tested link pairs (inf when none).
-    obstacle_clearance_mm : array (N,), least gap between links and boxes (inf when none).
+    self_clearance_mm : array (N,), least gap between tested link pairs (inf when none; NaN
+        when not evaluated, see ``short_circuit``).
+    obstacle_clearance_mm : array (N,), least gap between links and boxes (inf when none; NaN
+        when not evaluated).
     exempt_pairs : link pairs (1-based) exempt from self-collision (touching at the reference).
     exempt_obstacles : (box name, link) pairs exempt for the same reason.
     """
@@ -193,9 +195,10 @@ def _box_gap(caps: LinkCapsules, cell: Cell, tested: _Tested) -> np.ndarray:
     return out
 
 
-def _tracker_checks(
-    caps: LinkCapsules, tracker: Tracker, cell: Cell
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _tracker_view(
+    caps: LinkCapsules, tracker: Tracker
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """In range, facing, distance (mm) and facing angle (deg) per pose."""
     reflector = caps.tool_point(np.array(tracker.reflector_mm))
     axis = caps.tool_vector(np.array(tracker.reflector_axis))
     beam = np.asarray(tracker.position_mm) - reflector
@@ -204,18 +207,24 @@ def _tracker_checks(
     cos = np.clip(np.einsum("nk,nk->n", unit, axis), -1.0, 1.0)
     lo, hi = tracker.range_mm
     in_range = (distance >= lo) & (distance <= hi)
-    facing = cos >= tracker.cos_half_angle
-    # Beam against every link but the reflector's own (the last), then against every box.
+    return in_range, cos >= tracker.cos_half_angle, distance, np.degrees(np.arccos(cos))
+
+
+def _sight_clear(caps: LinkCapsules, tracker: Tracker, cell: Cell) -> np.ndarray:
+    """Whether the beam reflector → tracker misses every link but the last and every box."""
+    reflector = caps.tool_point(np.array(tracker.reflector_mm))
     others = np.flatnonzero(caps.link < caps.n_links - 1)
     target = np.broadcast_to(np.asarray(tracker.position_mm), reflector.shape)
     gap = segment_distance(reflector, target, caps.start[others], caps.end[others])
     clear = np.all(gap >= caps.radius[others, None], axis=0)
     for box in cell.obstacles:
         clear &= segment_box_distance(reflector, target, box) > _SIGHT_TOL_MM
-    return in_range, facing, clear, distance, np.degrees(np.arccos(cos))
+    return clear
 
 
-def check_poses(model: RobotModel, q_deg: np.ndarray, cell: Cell) -> Feasibility:
+def check_poses(
+    model: RobotModel, q_deg: np.ndarray, cell: Cell, short_circuit: bool = True
+) -> Feasibility:
     """Test N poses against the joint limits, the instrument and collisions (module docstring).
 
     Parameters
@@ -223,6 +232,9 @@ def check_poses(model: RobotModel, q_deg: np.ndarray, cell: Cell) -> Feasibility
     model : the robot.
     q_deg : array, shape (N, n), joint readings in degrees.
     cell : the surroundings.
+    short_circuit : evaluate line of sight and collisions only for poses that passed the
+        earlier checks (the named reason is the same; clearances are NaN where not evaluated).
+        False evaluates every check for every pose.
 
     Returns
     -------
@@ -242,18 +254,31 @@ def check_poses(model: RobotModel, q_deg: np.ndarray, cell: Cell) -> Feasibility
     }
     distance = facing_deg = np.full(n, np.nan)
     no = np.zeros(n, dtype=bool)
+    fails.update(range=no, facing=no, line_of_sight=no.copy())
     if isinstance(cell.instrument, Tracker):
-        in_range, facing, clear, distance, facing_deg = _tracker_checks(caps, cell.instrument, cell)
-        fails.update(range=~in_range, facing=~facing, line_of_sight=~clear)
+        in_range, facing, distance, facing_deg = _tracker_view(caps, cell.instrument)
+        fails.update(range=~in_range, facing=~facing)
     elif isinstance(cell.instrument, Jig):
         jig = cell.instrument
         probe = caps.tool_point(np.array(jig.probe_mm))
         inside = np.all((probe >= jig.box_min_mm) & (probe <= jig.box_max_mm), axis=1)
-        fails.update(range=~inside, facing=no, line_of_sight=no)
-    else:
-        fails.update(range=no, facing=no, line_of_sight=no)
-    self_gap = _least(pair_clearance(caps, tested.pairs), n)
-    box_gap = _box_gap(caps, cell, tested)
+        fails["range"] = ~inside
+
+    def alive() -> np.ndarray:
+        # Later (costlier) checks only where no earlier one failed, unless asked for all.
+        if not short_circuit:
+            return np.arange(n)
+        return np.flatnonzero(~np.any([fails[r] for r in fails], axis=0))
+
+    if isinstance(cell.instrument, Tracker):
+        idx = alive()
+        fails["line_of_sight"][idx] = ~_sight_clear(caps.take(idx), cell.instrument, cell)
+    idx = alive()
+    sub = caps.take(idx)
+    self_gap = np.full(n, np.nan)
+    box_gap = np.full(n, np.nan)
+    self_gap[idx] = _least(pair_clearance(sub, tested.pairs), idx.size)
+    box_gap[idx] = _box_gap(sub, cell, tested)
     fails["self_collision"] = self_gap < cell.clearance_mm
     fails["obstacle"] = box_gap < cell.clearance_mm
     stacked = np.stack([fails[r] for r in REASONS])  # (R, N)

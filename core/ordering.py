@@ -8,10 +8,14 @@ is a shortest Hamiltonian path (or a tour through the home pose when one is give
 GLS, OR-Tools' recommended metaheuristic for TSPs). An open path is the classic TSP with one
 extra dummy node at zero cost to every pose.
 
-Each move of the order is checked for collision at interpolated joint readings (straight lines
-in joint space, steps of at most ``step_deg`` on every joint) with
-:func:`core.feasibility.collision_free`; a colliding move is priced up and the order solved
-again (up to :data:`REPAIR_ROUNDS` times); moves that still collide are reported.
+Moves are checked for collision at interpolated joint readings (straight lines in joint space,
+steps of at most ``step_deg`` on every joint) with :func:`core.feasibility.collision_free`:
+every possible move before the search when that takes at most :data:`MAX_PRECHECK_STEPS`
+readings, otherwise each pose's :data:`NEAREST_MOVES` shortest moves (colliding ones priced up
+front), and then the moves of each order found that were not checked yet; a
+colliding move of an order is priced up and the order solved
+again from the last order with a quarter of the time limit (up to :data:`REPAIR_ROUNDS` times);
+moves that still collide are reported.
 """
 
 from __future__ import annotations
@@ -34,8 +38,14 @@ COST_SCALE = 10_000
 DEFAULT_JOINT_SPEED_DEG_S = 90.0
 #: Largest joint step (degrees) between the interpolated readings of a checked move.
 DEFAULT_STEP_DEG = 2.0
-#: Times a colliding move is priced up and the order re-solved.
-REPAIR_ROUNDS = 3
+#: Times colliding moves are priced up and the order re-solved (from the last order).
+REPAIR_ROUNDS = 10
+#: Every move is checked before the search when this many interpolated readings suffice.
+MAX_PRECHECK_STEPS = 200_000
+#: Moves to its nearest poses checked per pose up front when not every move is affordable.
+NEAREST_MOVES = 12
+#: Least search time (s) of a repair round.
+_MIN_REPAIR_S = 0.05
 #: Price of a colliding move, in multiples of the longest collision-free move.
 _COLLISION_PRICE = 100.0
 
@@ -103,8 +113,16 @@ def _check_speeds(speeds: Sequence[float] | float | None, n: int) -> np.ndarray:
     return arr
 
 
-def _solve(costs: np.ndarray, time_limit_s: float, solution_limit: int | None) -> list[int]:
-    """A tour from node 0 back to node 0 through every node (OR-Tools routing, one vehicle)."""
+def _solve(
+    costs: np.ndarray,
+    time_limit_s: float,
+    solution_limit: int | None,
+    start: list[int] | None = None,
+) -> list[int]:
+    """A tour from node 0 back to node 0 through every node (OR-Tools routing, one vehicle).
+
+    ``start``: a previous tour (node 0 … node 0) to improve from instead of a first solution.
+    """
     n = costs.shape[0]
     if n <= 2:
         return list(range(n)) + [0]
@@ -121,7 +139,12 @@ def _solve(costs: np.ndarray, time_limit_s: float, solution_limit: int | None) -
     params.time_limit.FromMilliseconds(max(1, round(1000 * time_limit_s)))
     if solution_limit is not None:
         params.solution_limit = solution_limit
-    solution = routing.SolveWithParameters(params)
+    if start is None:
+        solution = routing.SolveWithParameters(params)
+    else:
+        routing.CloseModelWithParameters(params)
+        initial = routing.ReadAssignmentFromRoutes([start[1:-1]], True)
+        solution = routing.SolveFromAssignmentWithParameters(initial, params)
     if solution is None:  # cannot happen for a complete graph; a defect if it does
         raise RuntimeError(f"OR-Tools found no tour (status {routing.status()})")
     tour = []
@@ -161,7 +184,8 @@ def order_poses(
     q_deg : array, shape (M, n), joint readings in degrees, in the given (e.g. selection) order.
     joint_speed_deg_s : speed limit per joint (or one for all), degrees per second.
     home_deg : optional home pose (n,), degrees: the order starts and ends there.
-    time_limit_s : wall-clock budget of each OR-Tools search, seconds (> 0).
+    time_limit_s : wall-clock budget of the OR-Tools search, seconds (> 0); each repair round
+        after a colliding move gets a quarter of it.
     model, cell : when both are given, every move is checked for collision (module docstring).
     step_deg : largest joint step between checked readings of a move, degrees (> 0).
     solution_limit : stop each search after this many solutions (reproducible runs).
@@ -190,8 +214,30 @@ def order_poses(
     costs = times.copy()
     colliding: set[tuple[int, int]] = set()
     checked = rounds = 0
+    known: dict[frozenset[int], bool] = {}  # move (either direction) → collision-free
+    full = nodes
+    shift = 1 if home is None else 0
+    price = _COLLISION_PRICE * max(float(times.max()), 1.0 / COST_SCALE)
+    if model is not None and cell is not None:
+        # Check moves up front so that the solver sees their true prices: all of them when
+        # affordable, else each pose's NEAREST_MOVES shortest (the ones a short tour uses).
+        i, j = np.triu_indices(full.shape[0], k=1)
+        steps = np.ceil(np.max(np.abs(full[i] - full[j]), axis=1) / step_deg)
+        if float(np.sum(steps + 1)) > MAX_PRECHECK_STEPS:
+            t = times[shift:, shift:] + np.diag(np.full(full.shape[0], np.inf))
+            near = np.argsort(t, axis=1)[:, :NEAREST_MOVES]
+            pairs = {(min(a, b), max(a, b)) for a in range(near.shape[0]) for b in near[a]}
+            i, j = (np.array(v, dtype=int) for v in zip(*sorted(pairs), strict=True))
+        clear, checked = _moves_clear(model, cell, full[i], full[j], step_deg)
+        for a, b, ok in zip(i + shift, j + shift, clear, strict=True):
+            known[frozenset((int(a), int(b)))] = bool(ok)
+            if not ok:
+                costs[a, b] = costs[b, a] = price
+    tour = None
     while True:
-        tour = _solve(costs, time_limit_s, solution_limit)
+        # Repair rounds start from the last tour with a quarter of the budget.
+        limit = time_limit_s if tour is None else max(time_limit_s / 4, _MIN_REPAIR_S)
+        tour = _solve(costs, limit, solution_limit, tour)
         if model is None or cell is None:
             break
         arcs = [(a, b) for a, b in zip(tour[:-1], tour[1:], strict=True)]
@@ -199,17 +245,19 @@ def order_poses(
             arcs = [(a, b) for a, b in arcs if a and b]  # the dummy's arcs are not moves
         if not arcs:
             break
-        src = np.array([a for a, _ in arcs])
-        dst = np.array([b for _, b in arcs])
-        full = q if home is None else np.vstack([home, q])
-        shift = 1 if home is None else 0
-        clear, n_steps = _moves_clear(model, cell, full[src - shift], full[dst - shift], step_deg)
-        checked += n_steps
-        bad = [arcs[i] for i in np.flatnonzero(~clear)]
+        fresh = [arc for arc in arcs if frozenset(arc) not in known]
+        if fresh:
+            src = np.array([a for a, _ in fresh])
+            dst = np.array([b for _, b in fresh])
+            clear, n_steps = _moves_clear(
+                model, cell, full[src - shift], full[dst - shift], step_deg
+            )
+            checked += n_steps
+            known.update({frozenset(arc): bool(ok) for arc, ok in zip(fresh, clear, strict=True)})
+        bad = [arc for arc in arcs if not known[frozenset(arc)]]
         colliding = set(bad)
         if not bad or rounds == REPAIR_ROUNDS:
             break
-        price = _COLLISION_PRICE * max(float(times.max()), 1.0 / COST_SCALE)
         for a, b in bad:
             costs[a, b] = costs[b, a] = price
         rounds += 1

@@ -144,6 +144,11 @@ def test_vectorized_equals_one_by_one() -> None:
     assert one == res.reason[::17].tolist()
     assert sum(res.counts.values()) == int((~res.feasible).sum())
     assert len(set(res.reason.tolist())) >= 3  # the case exercises several reasons
+    full = check_poses(seed, q, cell, short_circuit=False)
+    assert full.reason.tolist() == res.reason.tolist()
+    assert not np.isnan(full.self_clearance_mm).any()
+    evaluated = ~np.isnan(res.self_clearance_mm)
+    np.testing.assert_allclose(res.self_clearance_mm[evaluated], full.self_clearance_mm[evaluated])
 
 
 def test_bad_cell_fields() -> None:
