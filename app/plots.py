@@ -245,3 +245,62 @@ def figure_correlation(names: Sequence[str], correlation: np.ndarray) -> Figure:
     ax.set_title("correlation of the estimates", fontsize=9)
     fig.colorbar(image, ax=ax, shrink=0.8)
     return fig
+
+
+#: Colours of rejected poses by reason in the cell preview (core.feasibility.REASONS).
+_REASON_COLOURS = {
+    "joint_limits": "#8c8c8c",
+    "range": "#937860",
+    "facing": "#dd8452",
+    "line_of_sight": "#8172b3",
+    "self_collision": "#da8bc3",
+    "obstacle": "#000000",
+}
+
+
+def figure_cell_preview(
+    candidates_mm: np.ndarray,
+    selected_mm: np.ndarray,
+    rejected_mm: dict[str, np.ndarray] | None = None,
+    tracker_mm: Sequence[float] | None = None,
+    boxes: Sequence[tuple[np.ndarray, np.ndarray]] = (),
+) -> Figure:
+    """3-D preview of a cell: TCP positions (base frame, mm) and the tracker.
+
+    candidates_mm : (N, 3) measurable candidates (small, faint); selected_mm : (M, 3) the
+    selected poses in measuring order (joined by the path in that order); rejected_mm :
+    {reason: (K, 3)} rejected poses by first failing reason; tracker_mm : the tracker head;
+    boxes : (min, max) corners of axis-aligned obstacle boxes, drawn as wire frames.
+    """
+    fig = _figure(7.0, 6.0)
+    ax = fig.add_subplot(projection="3d")
+    cand = np.asarray(candidates_mm, dtype=float).reshape(-1, 3)
+    if cand.size:
+        ax.scatter(*cand.T, s=2, c=_RANDOM, alpha=0.25, label=f"candidates ({len(cand)})")
+    for reason, pts in (rejected_mm or {}).items():
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        if pts.size:
+            colour = _REASON_COLOURS.get(reason, "#999999")
+            ax.scatter(*pts.T, s=4, c=colour, marker="x", alpha=0.5, label=f"{reason} ({len(pts)})")
+    sel = np.asarray(selected_mm, dtype=float).reshape(-1, 3)
+    if sel.size:
+        ax.plot(*sel.T, c=_SELECTED, lw=0.8, alpha=0.7)
+        ax.scatter(*sel.T, s=18, c=_SELECTED, label=f"selected, in order ({len(sel)})")
+    if tracker_mm is not None:
+        ax.scatter(*np.asarray(tracker_mm, dtype=float), s=80, c=_HIGH, marker="^", label="tracker")
+    for lo, hi in boxes:
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        corners = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        for a in range(8):
+            for b in range(a + 1, 8):
+                if np.count_nonzero(corners[a] != corners[b]) == 1:
+                    ax.plot(*np.stack([corners[a], corners[b]]).T, c="#555555", lw=0.6)
+    ax.scatter([0], [0], [0], s=40, c="k", marker="s", label="robot base")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title("TCP positions and the instrument (base frame)")
+    ax.legend(loc="upper left", fontsize=7)
+    return fig

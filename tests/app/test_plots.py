@@ -128,3 +128,18 @@ def test_no_pyplot_state():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_cell_preview_is_a_png() -> None:
+    from app.plots import figure_cell_preview, png_bytes
+
+    rng = np.random.default_rng(0)
+    fig = figure_cell_preview(
+        rng.normal(size=(50, 3)) * 300,
+        rng.normal(size=(8, 3)) * 300,
+        {"facing": rng.normal(size=(20, 3)) * 300, "obstacle": np.empty((0, 3))},
+        tracker_mm=(2500, 0, 300),
+        boxes=[(np.array([400, -300, -700]), np.array([800, 300, -250]))],
+    )
+    data = png_bytes(fig)
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
