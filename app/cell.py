@@ -1,0 +1,124 @@
+"""Request cell fields → the engine's :class:`core.feasibility.Cell`, and results → JSON.
+
+A core :class:`core.errors.InputError` raised while building the cell names its field as a
+dotted/indexed path (``"obstacles[2].max"``); it becomes a 422 at ``["body", "obstacles", 2,
+"max"]``.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from app.errors import InputError
+from app.schemas.cell import CellFields, JigSpec, OrderOptions, TrackerSpec
+from core.errors import InputError as CoreInputError
+from core.feasibility import REASONS, Cell, Feasibility
+from core.geometry import Box
+from core.instrument import Jig, Tracker
+from core.ordering import MeasuringOrder
+
+_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def field_loc(field: str | None, prefix: tuple[str, ...] = ()) -> tuple[str | int, ...]:
+    """``"obstacles[2].max"`` → ``("body", *prefix, "obstacles", 2, "max")``."""
+    if not field:
+        return ("body", *prefix)
+    parts: list[str | int] = list(prefix)
+    for name, index in _PART.findall(field):
+        parts.append(int(index) if index else name)
+    return ("body", *parts)
+
+
+@contextmanager
+def at_field(*prefix: str) -> Iterator[None]:
+    """Re-raise a core input error as a 422 at its own field (under ``prefix``)."""
+    try:
+        yield
+    except CoreInputError as exc:
+        raise InputError(field_loc(exc.field, prefix), exc.message) from exc
+
+
+def has_cell(body: CellFields) -> bool:
+    """Whether the request describes anything to check beyond the joint limits."""
+    return bool(body.instrument is not None or body.obstacles or body.link_radii_mm is not None)
+
+
+def core_cell(body: CellFields) -> Cell:
+    """The engine's cell from the request (422 naming the field when a spec is malformed)."""
+    with at_field():
+        instrument: Tracker | Jig | None = None
+        if isinstance(body.instrument, TrackerSpec):
+            spec = body.instrument
+            instrument = Tracker(
+                position_mm=tuple(spec.position_mm),
+                range_mm=tuple(spec.range_mm),
+                reflector_mm=tuple(spec.reflector_mm),
+                reflector_axis=tuple(spec.reflector_axis),
+                half_angle_deg=spec.half_angle_deg,
+            )
+        elif isinstance(body.instrument, JigSpec):
+            spec = body.instrument
+            instrument = Jig(
+                box_min_mm=tuple(spec.box.min),
+                box_max_mm=tuple(spec.box.max),
+                measures=tuple(spec.measures),
+                probe_mm=tuple(spec.probe_mm),
+            )
+        boxes = tuple(
+            Box(
+                min_mm=tuple(b.min),
+                max_mm=tuple(b.max),
+                frame_mm=(b.frame.x, b.frame.y, b.frame.z),
+                frame_rpy_deg=(b.frame.rx, b.frame.ry, b.frame.rz),
+                name=b.name,
+                field=f"obstacles[{i}]",
+            )
+            for i, b in enumerate(body.obstacles)
+        )
+        return Cell(
+            link_radii_mm=0.0 if body.link_radii_mm is None else body.link_radii_mm,
+            obstacles=boxes,
+            clearance_mm=body.clearance_mm,
+            instrument=instrument,
+            self_collision=body.link_radii_mm is not None,
+        )
+
+
+def rejected_out(check: Feasibility, ids: list[str]) -> list[dict[str, str]]:
+    """``[{"id", "reason"}]`` of the poses that fail."""
+    return [{"id": i, "reason": r} for i, r in check.rejected(ids)]
+
+
+def counts_out(counts: dict[str, int]) -> dict[str, int]:
+    """Rejected counts, every reason present, in :data:`core.feasibility.REASONS` order."""
+    return {r: int(counts.get(r, 0)) for r in REASONS}
+
+
+def order_kwargs(options: OrderOptions) -> dict[str, Any]:
+    """Keyword arguments of :func:`core.ordering.order_poses` from the request's options."""
+    return {
+        "joint_speed_deg_s": options.joint_speed_deg_s,
+        "home_deg": options.home,
+        "time_limit_s": options.time_limit_s,
+    }
+
+
+def order_out(order: MeasuringOrder, ids: list[str]) -> dict[str, Any]:
+    """The response's ``order`` object; ``ids`` are the poses' ids in the given order."""
+
+    def name(k: int) -> str:
+        return "home" if k < 0 else ids[k]
+
+    return {
+        "ids": [ids[k] for k in order.order.tolist()],
+        "travel_s": float(order.travel_s),
+        "selection_order_travel_s": float(order.given_travel_s),
+        "improvement": float(order.improvement),
+        "colliding_moves": [[name(a), name(b)] for a, b in order.colliding_moves],
+        "status": str(order.status),
+        "warnings": list(order.warnings),
+    }
