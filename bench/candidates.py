@@ -130,7 +130,8 @@ def main() -> None:
     print(
         f"  solver, {ARGS.order_s:4.1f} s limit   {short.travel_s:8.2f} s "
         f"({100 * short.improvement:.1f} % shorter), {short.elapsed_s:.2f} s wall, "
-        f"{short.checked_steps} steps checked, colliding moves {list(short.colliding_moves)}"
+        f"{short.checked_steps} steps checked, {sum(1 for v in short.via if v)} moves through "
+        f"via poses, colliding moves without a detour {list(short.colliding_moves)}"
     )
     print(
         f"  solver, {4 * ARGS.order_s:4.1f} s limit   {long.travel_s:8.2f} s "

@@ -11,11 +11,14 @@ extra dummy node at zero cost to every pose.
 Moves are checked for collision at interpolated joint readings (straight lines in joint space,
 steps of at most ``step_deg`` on every joint) with :func:`core.feasibility.collision_free`:
 every possible move before the search when that takes at most :data:`MAX_PRECHECK_STEPS`
-readings, otherwise each pose's :data:`NEAREST_MOVES` shortest moves (colliding ones priced up
-front), and then the moves of each order found that were not checked yet; a
-colliding move of an order is priced up and the order solved
-again from the last order with a quarter of the time limit (up to :data:`REPAIR_ROUNDS` times);
-moves that still collide are reported.
+readings, otherwise each pose's :data:`NEAREST_MOVES` shortest moves, and after each search the
+moves of the order found that were not checked yet. A colliding straight move is replaced by its
+shortest detour through other poses over moves not known to collide (Dijkstra over the move
+graph, ``scipy.sparse.csgraph``): the solver orders over these detour times (the metric closure),
+so an order always exists; the detours are reported as ``via`` poses. When a search's order
+uses a move found colliding only then, the order is searched again from the last one with a
+quarter of the time limit (up to :data:`REPAIR_ROUNDS` times). A move with no clear detour
+(its poses cut off by collisions) is reported in ``colliding_moves``.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+from scipy.sparse.csgraph import csgraph_from_dense, shortest_path
 
 from core.errors import InputError
 from core.feasibility import Cell, collision_free
@@ -41,9 +45,15 @@ DEFAULT_STEP_DEG = 2.0
 #: Times colliding moves are priced up and the order re-solved (from the last order).
 REPAIR_ROUNDS = 10
 #: Every move is checked before the search when this many interpolated readings suffice.
-MAX_PRECHECK_STEPS = 200_000
+MAX_PRECHECK_STEPS = 100_000
 #: Moves to its nearest poses checked per pose up front when not every move is affordable.
 NEAREST_MOVES = 12
+#: Move status codes.
+_UNKNOWN, _CLEAR, _COLLIDES = -1, 1, 0
+#: Added to every move's time inside the route search so that a zero-time move stays an edge.
+_TINY_S = 1e-9
+#: Re-solve the order when its detours made it this much (fraction) longer than planned.
+_REPLAN_SLACK = 0.005
 #: Least search time (s) of a repair round.
 _MIN_REPAIR_S = 0.05
 #: Price of a colliding move, in multiples of the longest collision-free move.
@@ -62,8 +72,11 @@ class MeasuringOrder(Outcome):
     travel_s : estimated travel time of that order (home → … → home when ``home`` was given).
     given_travel_s : travel time of the poses in the given order (same home rule).
     move_s : array, travel time of each move of the order (M − 1 moves, or M + 1 with a home).
+    via : per move, the poses it passes through (a detour around a colliding straight move;
+        −1 is the home pose), empty tuples for straight moves.
     colliding_moves : (from, to) pose indices of moves that collide at an interpolated step
-        (−1 stands for the home pose); empty when every move is clear or no cell was given.
+        with no clear detour (−1 stands for the home pose); empty when every move is clear or
+        no cell was given.
     checked_steps : interpolated readings checked for collision.
     """
 
@@ -71,6 +84,7 @@ class MeasuringOrder(Outcome):
     travel_s: float
     given_travel_s: float
     move_s: np.ndarray
+    via: tuple[tuple[int, ...], ...] = ()
     colliding_moves: tuple[tuple[int, int], ...] = ()
     checked_steps: int = 0
 
@@ -167,6 +181,46 @@ def _moves_clear(
     return np.logical_and.reduceat(ok, np.r_[0, np.cumsum(steps + 1)[:-1]]), int(q.shape[0])
 
 
+def _learn(
+    model: RobotModel,
+    cell: Cell,
+    full: np.ndarray,
+    step_deg: float,
+    moves: Sequence[tuple[int, int]],
+    status: np.ndarray,
+) -> int:
+    """Check the moves (pose index pairs) whose status is unknown; readings checked."""
+    fresh = sorted({(min(a, b), max(a, b)) for a, b in moves if status[a, b] == _UNKNOWN})
+    if not fresh:
+        return 0
+    src = np.array([a for a, _ in fresh])
+    dst = np.array([b for _, b in fresh])
+    clear, n_steps = _moves_clear(model, cell, full[src], full[dst], step_deg)
+    flag = np.where(clear, _CLEAR, _COLLIDES).astype(np.int8)
+    status[src, dst] = flag
+    status[dst, src] = flag
+    return n_steps
+
+
+def _detours(times: np.ndarray, status: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least travel time between poses over moves not known to collide (Dijkstra), and the
+    predecessors of each shortest route; a colliding straight move is replaced by its detour
+    through other poses, inf when there is none."""
+    weights = np.where(status == _COLLIDES, np.inf, times + _TINY_S)
+    np.fill_diagonal(weights, np.inf)
+    graph = csgraph_from_dense(weights, null_value=np.inf)
+    dist, pred = shortest_path(graph, method="D", directed=False, return_predecessors=True)
+    return np.where(np.isfinite(dist), dist - _TINY_S, dist), pred
+
+
+def _chain(pred: np.ndarray, a: int, b: int) -> list[int]:
+    """The poses of the shortest route a → b (a direct move when there is none)."""
+    out = [b]
+    while out[-1] != a and pred[a, out[-1]] >= 0:
+        out.append(int(pred[a, out[-1]]))
+    return out[::-1] if out[-1] == a else [a, b]
+
+
 def order_poses(
     q_deg: np.ndarray,
     joint_speed_deg_s: Sequence[float] | float | None = None,
@@ -205,79 +259,84 @@ def order_poses(
         home = np.asarray(home_deg, dtype=float)
         if home.shape != (n,) or not np.all(np.isfinite(home)):
             raise OrderingError(f"expected {n} finite joint readings (degrees)", "home")
-    # Node 0 is the home pose, or a dummy at zero cost to all (an open path); poses are 1..M.
-    nodes = q if home is None else np.vstack([home, q])
-    times = travel_times(nodes, speeds)
-    if home is None:
-        times = np.pad(times, ((1, 0), (1, 0)))
-    given = [0, *range(1, m + 1), 0]
-    costs = times.copy()
-    colliding: set[tuple[int, int]] = set()
+    # "Real" nodes are the robot's poses: [home,] q_1 … q_M. Solver nodes add a dummy node 0
+    # at zero cost to every pose when there is no home (an open path).
+    full = q if home is None else np.vstack([home, q])
+    off = 0 if home is None else 1  # real index of pose k is k + off
+    shift = 1 if home is None else 0  # solver node of real index r is r + shift
+    times = travel_times(full, speeds)
+    r_count = full.shape[0]
+    status = np.full((r_count, r_count), _UNKNOWN, dtype=np.int8)
+    np.fill_diagonal(status, _CLEAR)
     checked = rounds = 0
-    known: dict[frozenset[int], bool] = {}  # move (either direction) → collision-free
-    full = nodes
-    shift = 1 if home is None else 0
-    price = _COLLISION_PRICE * max(float(times.max()), 1.0 / COST_SCALE)
-    if model is not None and cell is not None:
-        # Check moves up front so that the solver sees their true prices: all of them when
-        # affordable, else each pose's NEAREST_MOVES shortest (the ones a short tour uses).
-        i, j = np.triu_indices(full.shape[0], k=1)
+    checking = model is not None and cell is not None
+    if checking:
+        i, j = np.triu_indices(r_count, k=1)
         steps = np.ceil(np.max(np.abs(full[i] - full[j]), axis=1) / step_deg)
         if float(np.sum(steps + 1)) > MAX_PRECHECK_STEPS:
-            t = times[shift:, shift:] + np.diag(np.full(full.shape[0], np.inf))
-            near = np.argsort(t, axis=1)[:, :NEAREST_MOVES]
-            pairs = {(min(a, b), max(a, b)) for a in range(near.shape[0]) for b in near[a]}
-            i, j = (np.array(v, dtype=int) for v in zip(*sorted(pairs), strict=True))
-        clear, checked = _moves_clear(model, cell, full[i], full[j], step_deg)
-        for a, b, ok in zip(i + shift, j + shift, clear, strict=True):
-            known[frozenset((int(a), int(b)))] = bool(ok)
-            if not ok:
-                costs[a, b] = costs[b, a] = price
-    tour = None
+            near = np.argsort(times + np.diag(np.full(r_count, np.inf)), axis=1)[:, :NEAREST_MOVES]
+            pairs = sorted({(min(a, b), max(a, b)) for a in range(r_count) for b in near[a]})
+            i, j = (np.array(v, dtype=int) for v in zip(*pairs, strict=True))
+        checked += _learn(model, cell, full, step_deg, list(zip(i, j, strict=True)), status)
+    tour: list[int] | None = None
     while True:
-        # Repair rounds start from the last tour with a quarter of the budget.
+        dist, pred = _detours(times, status)
+        price = _COLLISION_PRICE * max(float(times.max()), 1.0 / COST_SCALE)
+        costs = np.zeros((r_count + shift, r_count + shift))
+        costs[shift:, shift:] = np.where(np.isfinite(dist), dist, price)
+        # Later rounds start from the last tour with a quarter of the budget.
         limit = time_limit_s if tour is None else max(time_limit_s / 4, _MIN_REPAIR_S)
         tour = _solve(costs, limit, solution_limit, tour)
-        if model is None or cell is None:
+        path = [node - shift for node in (tour if home is not None else tour[1:-1])]
+        planned = path_time(costs[shift:, shift:], path)
+        # Keep the order; re-route its moves until every step of them is known clear. Each pass
+        # learns at least one move, so this ends; a colliding move left in a route when nothing
+        # new was learned has no detour (the route search never picks a known colliding move).
+        while True:
+            chains = [_chain(pred, x, y) for x, y in zip(path[:-1], path[1:], strict=True)]
+            if not checking:
+                break
+            moves = [(c[k], c[k + 1]) for c in chains for k in range(len(c) - 1)]
+            new = _learn(model, cell, full, step_deg, moves, status)
+            checked += new
+            if not new or not any(status[x, y] == _COLLIDES for x, y in moves):
+                break
+            dist, pred = _detours(times, status)
+        actual = sum(path_time(times, c) for c in chains)
+        if not checking or rounds == REPAIR_ROUNDS or actual <= planned * (1 + _REPLAN_SLACK):
             break
-        arcs = [(a, b) for a, b in zip(tour[:-1], tour[1:], strict=True)]
-        if home is None:
-            arcs = [(a, b) for a, b in arcs if a and b]  # the dummy's arcs are not moves
-        if not arcs:
-            break
-        fresh = [arc for arc in arcs if frozenset(arc) not in known]
-        if fresh:
-            src = np.array([a for a, _ in fresh])
-            dst = np.array([b for _, b in fresh])
-            clear, n_steps = _moves_clear(
-                model, cell, full[src - shift], full[dst - shift], step_deg
-            )
-            checked += n_steps
-            known.update({frozenset(arc): bool(ok) for arc, ok in zip(fresh, clear, strict=True)})
-        bad = [arc for arc in arcs if not known[frozenset(arc)]]
-        colliding = set(bad)
-        if not bad or rounds == REPAIR_ROUNDS:
-            break
-        for a, b in bad:
-            costs[a, b] = costs[b, a] = price
         rounds += 1
-    order = np.array([node - 1 for node in tour if node], dtype=int)
-    path = tour if home is not None else tour[1:-1]
-    move_s = np.array([times[a, b] for a, b in zip(path[:-1], path[1:], strict=True)])
+    order = np.array([r - off for r in path if r >= off], dtype=int)
+    move_s = np.array([path_time(times, c) for c in chains])
+    colliding = sorted(
+        {
+            (a - off, b - off)
+            for c in chains
+            for a, b in zip(c[:-1], c[1:], strict=False)
+            if status[a, b] == _COLLIDES
+        }
+    )
+    via = tuple(tuple(r - off for r in c[1:-1]) for c in chains)
     warnings = []
     if colliding:
         warnings.append(
-            f"{len(colliding)} move(s) of the order collide at an interpolated step; move "
-            "through an intermediate pose there"
+            f"{len(colliding)} move(s) of the order collide at an interpolated step and no "
+            "collision-free detour through the other poses was found; teach a via pose there"
         )
-    travel = path_time(times, path)
-    given_path = given if home is not None else given[1:-1]
+    n_via = sum(1 for v in via if v)
+    if n_via:
+        warnings.append(
+            f"{n_via} move(s) pass through other poses (see via) because the straight move collides"
+        )
+    travel = float(move_s.sum())
+    given_path = list(range(r_count)) + [0] if home is not None else list(range(r_count))
     return MeasuringOrder(
         order=order,
         travel_s=travel,
         given_travel_s=path_time(times, given_path),
         move_s=move_s,
-        colliding_moves=tuple(sorted((a - 1, b - 1) for a, b in colliding)),
+        via=via,
+        colliding_moves=tuple(colliding),
         checked_steps=checked,
         status="time_limit" if solution_limit is None else "iteration_limit",
         message=f"{m} poses ordered: {travel:.2f} s of travel",

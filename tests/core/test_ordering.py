@@ -96,8 +96,15 @@ def test_a_colliding_move_is_avoided_or_reported() -> None:
     assert checked.colliding_moves == ()
     assert checked.travel_s == pytest.approx(300.0)
     assert checked.order.tolist() in ([0, 2, 1], [1, 2, 0])
+    assert checked.via == ((), ())
     assert checked.checked_steps > 0
-    # Two poses only: the colliding move cannot be avoided and is reported.
+    # Two poses only: the colliding move has no detour and is reported.
     two = order_poses(q[:2], 1.0, time_limit_s=0.2, model=model, cell=cell)
     assert two.colliding_moves in (((0, 1),), ((1, 0),))
     assert two.warnings
+    # With C as the home pose, A → B goes through home: home → A → (home) → B → home.
+    home = order_poses(q[:2], 1.0, home_deg=c, time_limit_s=0.2, model=model, cell=cell)
+    assert home.colliding_moves == ()
+    assert home.via[1] == (-1,)
+    assert home.travel_s == pytest.approx(4 * 150.0)
+    assert home.move_s.tolist() == pytest.approx([150.0, 300.0, 150.0])
