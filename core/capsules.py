@@ -72,7 +72,7 @@ class LinkCapsules:
 
 
 def link_capsules(
-    model: RobotModel, q_deg: np.ndarray, radii_mm: Sequence[float] | float
+    model: RobotModel, q_deg: np.ndarray, radii_mm: Sequence[float] | float | np.ndarray
 ) -> LinkCapsules:
     """The link capsules of ``model`` at joint readings ``q_deg`` (N, n) in degrees.
 

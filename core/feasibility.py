@@ -130,7 +130,7 @@ class Feasibility(Outcome):
 
     def rejected(self, ids: Sequence[str]) -> list[tuple[str, str]]:
         """``(id, reason)`` of every pose that fails, in pose order (``ids`` one per pose)."""
-        return [(str(ids[i]), str(self.reason[i])) for i in np.flatnonzero(~self.feasible)]
+        return [(str(ids[int(i)]), str(self.reason[i])) for i in np.flatnonzero(~self.feasible)]
 
 
 @dataclass(frozen=True)
@@ -301,7 +301,7 @@ def check_poses(
         )
     n_ok = int(np.count_nonzero(~failed))
     return Feasibility(
-        feasible=~failed,
+        feasible=np.asarray(~failed),
         reason=reason,
         counts=counts,
         distance_mm=distance,

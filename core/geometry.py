@@ -238,7 +238,9 @@ def point_box_distance(points: np.ndarray, box: Box) -> np.ndarray:
     return np.sqrt(np.einsum("...k,...k->...", outside, outside))
 
 
-def check_radii(radii_mm: Sequence[float] | float, n_links: int, field: str) -> np.ndarray:
+def check_radii(
+    radii_mm: Sequence[float] | float | np.ndarray, n_links: int, field: str
+) -> np.ndarray:
     """Link radii (mm, ≥ 0), one per link or one for all; shape (n_links,)."""
     try:
         arr = np.asarray(radii_mm, dtype=float)

@@ -101,8 +101,8 @@ def travel_times(q_deg: np.ndarray, speeds_deg_s: np.ndarray) -> np.ndarray:
 
 def path_time(times: np.ndarray, path: Sequence[int]) -> float:
     """Sum of ``times`` along consecutive nodes of ``path``."""
-    path = np.asarray(path, dtype=int)
-    return float(times[path[:-1], path[1:]].sum()) if path.size > 1 else 0.0
+    nodes = np.asarray(path, dtype=int)
+    return float(times[nodes[:-1], nodes[1:]].sum()) if nodes.size > 1 else 0.0
 
 
 def _check_speeds(speeds: Sequence[float] | float | None, n: int) -> np.ndarray:
@@ -182,14 +182,16 @@ def _moves_clear(
 
 
 def _learn(
-    model: RobotModel,
-    cell: Cell,
+    model: RobotModel | None,
+    cell: Cell | None,
     full: np.ndarray,
     step_deg: float,
     moves: Sequence[tuple[int, int]],
     status: np.ndarray,
 ) -> int:
     """Check the moves (pose index pairs) whose status is unknown; readings checked."""
+    if model is None or cell is None:
+        return 0
     fresh = sorted({(min(a, b), max(a, b)) for a, b in moves if status[a, b] == _UNKNOWN})
     if not fresh:
         return 0
