@@ -12,13 +12,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+import numpy as np
+
 from app.errors import InputError
+from app.plots import figure_cell_preview, png_bytes
 from app.schemas.cell import CellFields, JigSpec, OrderOptions, TrackerSpec
 from core.errors import InputError as CoreInputError
 from core.feasibility import REASONS, Cell, Feasibility
 from core.geometry import Box
 from core.instrument import Jig, Tracker
+from core.kinematics import tcp_positions
 from core.ordering import MeasuringOrder
+from core.robot import RobotModel
 
 _PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
 
@@ -122,3 +127,40 @@ def order_out(order: MeasuringOrder, ids: list[str]) -> dict[str, Any]:
         "status": str(order.status),
         "warnings": list(order.warnings),
     }
+
+
+def preview_png(model: RobotModel, request: dict[str, Any], result: dict[str, Any]) -> bytes:
+    """The selection's cell preview (:func:`app.plots.figure_cell_preview`) as PNG bytes.
+
+    Built from the stored request (candidates, instrument, obstacles) and response (selected
+    ids in measuring order, rejected ids with reasons); TCP positions from the nominal model.
+    """
+    candidates = request.get("candidates", [])
+    ids = [str(c.get("id", i)) for i, c in enumerate(candidates)]
+    q = np.array([c["q"] for c in candidates], dtype=float).reshape(len(candidates), -1)
+    tcp = tcp_positions(model, q) if len(candidates) else np.empty((0, 3))
+    where = {pose_id: k for k, pose_id in enumerate(ids)}
+    order = (result.get("order") or {}).get("ids") or result.get("selected", [])
+    rejected: dict[str, list[int]] = {}
+    for item in result.get("rejected", []):
+        rejected.setdefault(item["reason"], []).append(where[item["id"]])
+    shown = set(order) | {item["id"] for item in result.get("rejected", [])}
+    others = [k for k, pose_id in enumerate(ids) if pose_id not in shown]
+    cell = CellFields.model_validate(
+        {k: request[k] for k in ("instrument", "obstacles") if k in request}
+    )
+    tracker = cell.instrument.position_mm if isinstance(cell.instrument, TrackerSpec) else None
+    boxes = [(np.array(b.min), np.array(b.max)) for b in cell.obstacles if _axis_aligned(b)]
+    fig = figure_cell_preview(
+        tcp[others],
+        tcp[[where[i] for i in order]] if order else np.empty((0, 3)),
+        {reason: tcp[idx] for reason, idx in rejected.items()},
+        tracker_mm=tracker,
+        boxes=boxes,
+    )
+    return png_bytes(fig)
+
+
+def _axis_aligned(box: Any) -> bool:
+    frame = box.frame
+    return not any((frame.x, frame.y, frame.z, frame.rx, frame.ry, frame.rz))

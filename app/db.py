@@ -179,6 +179,13 @@ class Store:
             row = session.get(table, result_id)
             return None if row is None else dict(row.result)
 
+    def get_request(self, kind: str, result_id: str) -> dict[str, Any] | None:
+        """The stored request body of a selection or calibration, or None."""
+        table = _RESULT_TABLES[kind]
+        with self._session() as session:
+            row = session.get(table, result_id)
+            return None if row is None else dict(row.request)
+
     def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
         """``{"id", "created_at"}`` of stored results, newest first."""
         table = _RESULT_TABLES[kind]
