@@ -55,3 +55,15 @@ def test_pair_and_obstacle_clearance_shapes_and_values() -> None:
     out = obstacle_clearance(caps, [box])
     assert out.shape == (1, caps.link.size, 3)
     assert out[0, -1, 0] == -10.0
+
+
+def test_mdh_chain_polylines_are_contiguous_and_end_at_the_tcp() -> None:
+    model = load_example("puma560")
+    q = np.random.default_rng(2).uniform(-90, 90, size=(10, model.n_joints))
+    caps = link_capsules(model, q, 30.0)
+    np.testing.assert_allclose(caps.end[-1], tcp_positions(model, q), atol=1e-9)
+    np.testing.assert_allclose(caps.end[:-1], caps.start[1:], atol=1e-9)  # one polyline
+    assert sorted(set(caps.link.tolist())) == list(range(model.n_joints))
+    # Total polyline length is pose-independent (rigid links), equal at every pose.
+    length = np.linalg.norm(caps.end - caps.start, axis=2).sum(axis=0)
+    np.testing.assert_allclose(length, length[0], atol=1e-9)

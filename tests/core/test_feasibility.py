@@ -158,3 +158,10 @@ def test_bad_cell_fields() -> None:
     with pytest.raises(GeometryError) as err:
         check_poses(planar(), np.zeros((1, 3)), Cell(link_radii_mm=[1, 2]))
     assert err.value.field == "link_radii_mm"
+
+
+def test_rejected_names_each_failing_pose() -> None:
+    fixture = Box(min_mm=(-20, 650, -20), max_mm=(20, 750, 20))
+    q = np.array([[0.0, 0.0, 0.0], [90.0, 0.0, 0.0], [0.0, 180.0, 0.0]])
+    res = check_poses(planar(), q, Cell(link_radii_mm=10.0, obstacles=(fixture,)))
+    assert res.rejected(["a", "b", "c"]) == [("b", "obstacle"), ("c", "self_collision")]
