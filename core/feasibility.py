@@ -182,15 +182,17 @@ def collision_free(model: RobotModel, q_deg: np.ndarray, cell: Cell) -> np.ndarr
     tested = _tested(model, cell, radii)
     caps = link_capsules(model, q_deg, radii)
     ok = _least(pair_clearance(caps, tested.pairs), caps.tcp.shape[0]) >= cell.clearance_mm
-    return ok & (_box_gap(caps, cell, tested) >= cell.clearance_mm)
+    return ok & (_box_gap(caps, cell, tested, cell.clearance_mm) >= cell.clearance_mm)
 
 
-def _box_gap(caps: LinkCapsules, cell: Cell, tested: _Tested) -> np.ndarray:
+def _box_gap(
+    caps: LinkCapsules, cell: Cell, tested: _Tested, threshold: float | None = None
+) -> np.ndarray:
     n = caps.tcp.shape[0]
     out = np.full(n, np.inf)
     for box, segs in zip(cell.obstacles, tested.box_segments, strict=True):
         if segs.size:
-            gap = least_box_gap(caps.start[segs], caps.end[segs], caps.radius[segs], box)
+            gap = least_box_gap(caps.start[segs], caps.end[segs], caps.radius[segs], box, threshold)
             out = np.minimum(out, gap)
     return out
 

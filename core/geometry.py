@@ -103,7 +103,10 @@ class Box:
 
     def to_local(self, points: np.ndarray) -> np.ndarray:
         """Base-frame points (..., 3) to coordinates along the box axes about its centre."""
-        return (np.asarray(points, dtype=float) - self.center_mm) @ self.rotation
+        shifted = np.asarray(points, dtype=float) - self.center_mm
+        if self.frame_rpy_deg == (0.0, 0.0, 0.0):  # axis-aligned: no rotation to apply
+            return shifted
+        return shifted @ self.rotation
 
 
 def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -192,7 +195,13 @@ def segment_box_distance(p: np.ndarray, q: np.ndarray, box: Box) -> np.ndarray:
     return np.sqrt(np.maximum(f.min(axis=-1), 0.0))
 
 
-def least_box_gap(p: np.ndarray, q: np.ndarray, radius: np.ndarray, box: Box) -> np.ndarray:
+def least_box_gap(
+    p: np.ndarray,
+    q: np.ndarray,
+    radius: np.ndarray,
+    box: Box,
+    threshold: float | None = None,
+) -> np.ndarray:
     """Per pose, the least surface gap ``min_s (dist(segment_s, box) − radius_s)`` in mm.
 
     Same value as the exact kernel over every segment, but :func:`segment_box_distance` runs
@@ -206,6 +215,8 @@ def least_box_gap(p: np.ndarray, q: np.ndarray, radius: np.ndarray, box: Box) ->
     p, q : arrays, shape (S, N, 3), segment endpoints, mm, base frame.
     radius : array, shape (S,), mm.
     box : the obstacle.
+    threshold : when given, only a decision is wanted: values below it are exact, values at or
+        above it are lower bounds (no exact evaluation where the lower bound already clears it).
 
     Returns
     -------
@@ -217,6 +228,13 @@ def least_box_gap(p: np.ndarray, q: np.ndarray, radius: np.ndarray, box: Box) ->
     slab = np.maximum(np.maximum(lo - h, -h - hi), 0.0)
     r = np.asarray(radius, dtype=float)[:, None]
     lower = np.sqrt(np.einsum("snk,snk->sn", slab, slab)) - r
+    if threshold is not None:
+        gap = lower.copy()
+        s_idx, n_idx = np.nonzero(lower < threshold)
+        if s_idx.size:
+            exact = segment_box_distance(p[s_idx, n_idx], q[s_idx, n_idx], box)
+            gap[s_idx, n_idx] = exact - r[s_idx, 0]
+        return gap.min(axis=0)
     ep = np.maximum(np.abs(lp) - h, 0.0)
     eq = np.maximum(np.abs(lq) - h, 0.0)
     upper = (

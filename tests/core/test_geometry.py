@@ -153,3 +153,10 @@ def test_least_box_gap_equals_the_exact_minimum_over_segments() -> None:
     ):
         want = (segment_box_distance(p, q, box) - radius[:, None]).min(axis=0)
         np.testing.assert_allclose(least_box_gap(p, q, radius, box), want, atol=1e-9)
+        # As a decision at a threshold: exact below it, at least the threshold above it.
+        for threshold in (-5.0, 20.0, 150.0):
+            got = least_box_gap(p, q, radius, box, threshold)
+            below = want < threshold
+            np.testing.assert_allclose(got[below], want[below], atol=1e-9)
+            assert np.all(got[~below] >= threshold - 1e-9)
+            assert np.all(got <= want + 1e-9)
