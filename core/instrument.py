@@ -140,7 +140,9 @@ class Jig:
 Instrument = Tracker | Jig
 
 
-def check_kinds_measurable(kinds: Sequence[str], instrument: Instrument | None) -> None:
+def check_kinds_measurable(
+    kinds: Sequence[str] | np.ndarray, instrument: Instrument | None
+) -> None:
     """Refuse measurement kinds the instrument does not measure (field ``measure``)."""
     if not isinstance(instrument, Jig):
         return
