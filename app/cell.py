@@ -43,8 +43,15 @@ def at_field(*prefix: str) -> Iterator[None]:
     """Re-raise a core input error as a 422 at its own field (under ``prefix``)."""
     try:
         yield
-    except CoreInputError as exc:
-        raise InputError(field_loc(exc.field, prefix), exc.message) from exc
+    except InputError:
+        raise
+    except ValueError as exc:
+        # A core InputError, or the runner's picklable copy of one (same ``field``).
+        field = getattr(exc, "field", None)
+        if not isinstance(exc, CoreInputError) and not isinstance(field, str):
+            raise
+        message = getattr(exc, "message", None) or str(exc).removeprefix(f"{field}: ")
+        raise InputError(field_loc(field, prefix), message) from exc
 
 
 def has_cell(body: CellFields) -> bool:
@@ -164,3 +171,25 @@ def preview_png(model: RobotModel, request: dict[str, Any], result: dict[str, An
 def _axis_aligned(box: Any) -> bool:
     frame = box.frame
     return not any((frame.x, frame.y, frame.z, frame.rx, frame.ry, frame.rz))
+
+
+def plan_csv(result: dict[str, Any]) -> str:
+    """The measuring plan of a stored selection: the calibration upload's CSV columns
+    (``q1 … qn, measure, value1 … value6``, values empty), one row per pose in measuring order;
+    ``#`` comment lines (skipped by the reader) name the selection, the pose ids and the travel
+    time."""
+    poses = result.get("poses") or []
+    n = len(poses[0]["q"]) if poses else 0
+    order = result.get("order") or {}
+    lines = [f"# observa measuring plan, selection {result.get('id', '')}"]
+    lines.append("# pose ids in order: " + " ".join(str(p["id"]) for p in poses))
+    if order:
+        lines.append(
+            f"# estimated travel {order['travel_s']:.2f} s (selection order "
+            f"{order['selection_order_travel_s']:.2f} s)"
+        )
+    header = [f"q{i + 1}" for i in range(n)] + ["measure"] + [f"value{k}" for k in range(1, 7)]
+    lines.append(",".join(header))
+    for p in poses:
+        lines.append(",".join([repr(float(v)) for v in p["q"]] + [p["measure"]] + [""] * 6))
+    return "\n".join(lines) + "\n"

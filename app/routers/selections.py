@@ -5,16 +5,32 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Path, Query
+from fastapi.responses import Response
 
 from app.body import offloaded_body
+from app.cell import (
+    at_field,
+    core_cell,
+    counts_out,
+    has_cell,
+    order_kwargs,
+    order_out,
+    plan_csv,
+    preview_png,
+    rejected_out,
+)
 from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.runner import in_thread
-from app.schemas.common import StoredList
+from app.schemas.common import RobotRef, StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
+from core.feasibility import check_poses
+from core.ordering import order_poses
+from core.robot import RobotModel
 from core.selection import DEFAULT_SEED, select_poses
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
@@ -56,6 +72,33 @@ async def create_selection(
             ("body", "required"),
             f"{len(required)} required candidates do not fit in count ({body.count})",
         )
+    keep = np.arange(len(ids))
+    cell_out: dict[str, Any] = {}
+    cell = core_cell(body) if has_cell(body) else None
+    if cell is not None:
+        # Re-check the candidates against the cell; select only among the measurable ones.
+        with at_field():
+            check = await runner.run("feasibility", check_poses, model, q, cell)
+        cell_out = {
+            "rejected": rejected_out(check, ids),
+            "rejected_counts": counts_out(check.counts),
+        }
+        for k, index in enumerate(required):
+            if not check.feasible[index]:
+                raise InputError(
+                    ("body", "required", k),
+                    f"candidate {ids[index]!r} is not measurable in this cell "
+                    f"({check.reason[index]})",
+                )
+        keep = np.flatnonzero(check.feasible)
+        if body.count > keep.size:
+            why = ", ".join(f"{r} {n}" for r, n in check.counts.items() if n)
+            raise InputError(
+                ("body", "count"),
+                f"count ({body.count}) is larger than the {keep.size} measurable candidates "
+                f"(rejected: {why})",
+            )
+    position = {int(i): k for k, i in enumerate(keep)}
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
     with at():
@@ -63,23 +106,44 @@ async def create_selection(
             "selection",
             select_poses,
             model,
-            q,
-            kinds,
+            q[keep],
+            kinds[keep],
             body.count,
             criterion=body.criterion,
             method=body.method,
-            required=tuple(required),
+            required=tuple(position[i] for i in required),
             parameters=names,
             noise=core_noise(body.noise),
             time_limit_s=limit,
             seed=DEFAULT_SEED if body.seed is None else body.seed,
         )
+    chosen = [int(keep[i]) for i in result.selected]
+    sequence = chosen
+    if body.order is not None:
+        options = order_kwargs(body.order)
+        options["time_limit_s"] = min(options["time_limit_s"], settings.max_time_limit_s)
+        moves_checked = cell is not None and bool(cell.obstacles or body.link_radii_mm is not None)
+        with at_field("order"):
+            order = await runner.run(
+                "ordering",
+                order_poses,
+                q[chosen],
+                model=model if moves_checked else None,
+                cell=cell if moves_checked else None,
+                **options,
+            )
+        cell_out["order"] = order_out(order, [ids[i] for i in chosen])
+        sequence = [chosen[k] for k in order.order.tolist()]
+    cell_out["poses"] = [
+        {"id": ids[i], "q": q[i].tolist(), "measure": str(kinds[i])} for i in sequence
+    ]
     response = SelectionResponse.from_result(
-        result, ids, id=new_id(), created_at=datetime.now(UTC).isoformat()
+        result, [ids[i] for i in keep], id=new_id(), created_at=datetime.now(UTC).isoformat()
     )
-    out = response.model_dump(mode="json")
+    out = response.model_dump(mode="json") | {"selected_index": chosen, "n_candidates": len(ids)}
+    out = SelectionResponse.model_validate(out | cell_out).model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
-    await in_thread(store.put_result, "selection", response.id, request, out)
+    await in_thread(store.put_result, "selection", out["id"], request, out)
     return out
 
 
@@ -100,3 +164,45 @@ async def get_selection(selection_id: ResultId, store: StoreDep) -> dict[str, An
     if result is None:
         raise NotFoundError(f"no stored selection with id {selection_id!r}")
     return result
+
+
+@router.get(
+    "/{selection_id}/preview.png",
+    summary="3-D preview of a selection's cell",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "A PNG figure."}},
+)
+async def get_preview(selection_id: ResultId, store: StoreDep) -> Response:
+    """TCP positions of the candidates, the selected poses in measuring order, the rejected
+    ones by reason, the tracker and the (axis-aligned) obstacle boxes, base frame."""
+    result = await in_thread(store.get_result, "selection", selection_id)
+    request = await in_thread(store.get_request, "selection", selection_id)
+    if result is None or request is None:
+        raise NotFoundError(f"no stored selection with id {selection_id!r}")
+    model = await _stored_model(request, store)
+    png = await in_thread(preview_png, model, request, result)
+    return Response(content=png, media_type="image/png")
+
+
+async def _stored_model(request: dict[str, Any], store: Any) -> RobotModel:
+    """The nominal model a stored selection request used (inline or by id)."""
+    return await resolve_robot(RobotRef.model_validate(_robot_part(request)), store)
+
+
+def _robot_part(request: dict[str, Any]) -> dict[str, Any]:
+    return {k: request[k] for k in ("robot", "robot_id") if k in request}
+
+
+@router.get(
+    "/{selection_id}/plan.csv",
+    summary="The measuring plan of a selection (CSV)",
+    response_class=Response,
+    responses={200: {"content": {"text/csv": {}}, "description": "The plan, one row per pose."}},
+)
+async def get_plan(selection_id: ResultId, store: StoreDep) -> Response:
+    """The selected poses in measuring order, in the calibration upload's CSV columns
+    (``q1 … qn, measure, value1 … value6``): fill in the values and upload the file."""
+    result = await in_thread(store.get_result, "selection", selection_id)
+    if result is None:
+        raise NotFoundError(f"no stored selection with id {selection_id!r}")
+    return Response(content=plan_csv(result), media_type="text/csv")

@@ -6,8 +6,10 @@ from typing import Any
 
 from pydantic import BaseModel, Field, model_validator
 
+from app.schemas.cell import CellFields
 from app.schemas.common import Number, Pose, RobotRef, Strict, with_example
-from core.candidates import CandidateSet
+from core.candidates import CandidateSet, FeasibleCandidates
+from core.feasibility import REASONS
 
 
 def _example() -> dict[str, Any]:
@@ -34,14 +36,15 @@ class Box(Strict):
         return self
 
 
-class CandidatesRequest(RobotRef):
-    """How many candidate poses to draw, and what each will measure."""
+class CandidatesRequest(RobotRef, CellFields):
+    """How many candidate poses to draw, and what each will measure; with ``instrument``,
+    ``obstacles`` or ``link_radii_mm``, only poses the cell can measure are returned."""
 
     model_config = with_example(_example)
 
     count: int = Field(ge=1, description="Number of candidate poses wanted.")
-    measure: str = Field(
-        "position",
+    measure: str | None = Field(
+        None,
         pattern=r"^(pose|position|x|y|z|[xyz]{2,12})$",
         description="Measurement kind of every candidate ('pose', 'position', 'x', 'y', 'z'), or"
         " single coordinates cycled over the candidates, e.g. 'xyz' (x, y, z, x, ...: the jig).",
@@ -59,17 +62,27 @@ class CandidatesResponse(BaseModel):
     requested: int = Field(description="Poses asked for.")
     generated: int = Field(description="Poses returned (fewer when the box rejects too many).")
     warnings: list[str] = Field(description="Anything the client should know.")
+    draws: int | None = Field(None, description="Joint readings drawn (with a cell).")
+    rejected: dict[str, int] | None = Field(
+        None,
+        description="Draws rejected by first failing reason: joint_limits, range, facing, "
+        "line_of_sight, self_collision, obstacle (with a cell).",
+    )
 
     @classmethod
-    def from_result(cls, result: CandidateSet) -> CandidatesResponse:
-        """The response of a core :class:`core.candidates.CandidateSet` (ids 'c0', 'c1', ...)."""
+    def from_result(cls, result: CandidateSet | FeasibleCandidates) -> CandidatesResponse:
+        """The response of a core :class:`core.candidates.CandidateSet`, or of
+        :class:`core.candidates.FeasibleCandidates` with draws and rejections (ids 'c0', …)."""
         kinds = [str(k) for k in result.kinds]
+        feasible = isinstance(result, FeasibleCandidates)
         return cls(
             candidates=[
                 Pose(id=f"c{i}", q=q, measure=k)  # type: ignore[arg-type]
                 for i, (q, k) in enumerate(zip(result.q_deg.tolist(), kinds, strict=True))
             ],
             requested=int(result.requested),
-            generated=int(result.generated),
+            generated=int(result.q_deg.shape[0]),
             warnings=list(result.warnings),
+            draws=int(result.draws) if feasible else None,
+            rejected={r: int(result.rejected.get(r, 0)) for r in REASONS} if feasible else None,
         )

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import BaseModel, Field
 
 from app.convert import finite_or_none, indices_out
+from app.schemas.cell import CellFields, MeasuringOrder, OrderOptions, Rejected
 from app.schemas.common import (
     EXAMPLE_Q,
     Indices,
@@ -39,8 +40,10 @@ def _example() -> dict[str, Any]:
     }
 
 
-class SelectionRequest(RobotRef):
-    """Candidate poses, how many to measure, and the optimality criterion."""
+class SelectionRequest(RobotRef, CellFields):
+    """Candidate poses, how many to measure, and the optimality criterion; with ``instrument``,
+    ``obstacles`` or ``link_radii_mm``, the candidates are re-checked first and only measurable
+    ones are selected; with ``order``, the selection is put in measuring order."""
 
     model_config = with_example(_example)
 
@@ -73,6 +76,9 @@ class SelectionRequest(RobotRef):
         le=2**63 - 1,
         description="Seed of the search's random restarts; null means the default seed 0 (the"
         " same request gives the same answer).",
+    )
+    order: OrderOptions | None = Field(
+        None, description="Order the selected poses for the least joint-space travel time."
     )
 
 
@@ -140,6 +146,18 @@ class SelectionResponse(BaseModel):
     count: int = Field(description="Poses selected.")
     n_candidates: int = Field(description="Candidates given.")
     warnings: list[str] = Field(description="Anything the client should know.")
+    poses: list[Pose] = Field(
+        default_factory=list,
+        description="The selected poses with q, in measuring order (selection order without "
+        "'order').",
+    )
+    rejected: list[Rejected] | None = Field(
+        None, description="Candidates the cell cannot measure, with the first failing reason."
+    )
+    rejected_counts: dict[str, int] | None = Field(
+        None, description="Rejected candidates by reason (when the cell was given)."
+    )
+    order: MeasuringOrder | None = Field(None, description="The measuring order (with 'order').")
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
 
     @classmethod

@@ -219,7 +219,7 @@ def test_bad_instrument_specs_are_422_naming_the_field(
     fields = cell_fields(seed)
     fields["instrument"] |= patch
     for path in ("/v1/candidates", "/v1/selections"):
-        body: dict[str, Any] = {"robot_id": "seed", "count": 3} | fields
+        body: dict[str, Any] = {"robot_id": "seed", "count": 1} | fields
         if path == "/v1/selections":
             body["candidates"] = [{"q": [0, 0, 0, 0, 0, 0]}, {"q": [10, 0, 0, 0, 0, 0]}]
         r = client.post(path, json=body)
@@ -274,6 +274,13 @@ def test_a_whole_job_with_a_tracker_and_a_fixture(client: TestClient, seed: Robo
     png = client.get(f"/v1/selections/{sel['id']}/preview.png")
     assert png.status_code == 200 and png.headers["content-type"] == "image/png"
     assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    # The measuring plan CSV follows the order and reads back as the upload format.
+    plan = client.get(f"/v1/selections/{sel['id']}/plan.csv")
+    assert plan.status_code == 200 and plan.headers["content-type"].startswith("text/csv")
+    rows = [r for r in plan.text.splitlines() if r and not r.startswith("#")]
+    assert rows[0].split(",")[:7] == ["q1", "q2", "q3", "q4", "q5", "q6", "measure"]
+    plan_q = np.array([[float(v) for v in r.split(",")[:6]] for r in rows[1:]])
+    np.testing.assert_array_equal(plan_q, [by_id[i] for i in order["ids"]])
 
 
 def test_required_pose_that_fails_is_422(client: TestClient, seed: RobotModel) -> None:
