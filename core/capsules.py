@@ -74,7 +74,8 @@ class LinkCapsules:
 def link_capsules(
     model: RobotModel, q_deg: np.ndarray, radii_mm: Sequence[float] | float | np.ndarray
 ) -> LinkCapsules:
-    """The link capsules of ``model`` at joint readings ``q_deg`` (N, n) in degrees.
+    """The link capsules of ``model`` at joint readings ``q_deg`` (N, n): degrees (mm for a
+    prismatic joint).
 
     ``radii_mm``: one radius (mm) per link, or one for all (field ``link_radii_mm``).
     """
@@ -82,7 +83,9 @@ def link_capsules(
     radii = check_radii(radii_mm, model.n_joints, "link_radii_mm")
     chain = compile_chain(model)
     with single_threaded_blas():
-        walk = walk_chain(chain, model.parameter_vector(chain.names), np.radians(q), stations=True)
+        walk = walk_chain(
+            chain, model.parameter_vector(chain.names), model.q_internal(q), stations=True
+        )
     joint_stations = [s for s in walk.stations if chain.joint[s.elements[0]] >= 0]
     starts: list[np.ndarray] = []
     ends: list[np.ndarray] = []

@@ -1,7 +1,8 @@
 """The measuring order: selected poses in the order that minimizes the robot's travel time.
 
 Travel time between two poses is joint-space, every joint moving at once at its speed limit:
-``t(a, b) = max_i |q_a,i − q_b,i| / v_i`` (seconds; degrees and degrees per second). The order
+``t(a, b) = max_i |q_a,i − q_b,i| / v_i`` (seconds; degrees and degrees per second, mm and mm per
+second for a prismatic joint). The order
 is a shortest Hamiltonian path (or a tour through the home pose when one is given: home → poses
 → home), solved with Google OR-Tools' routing library — a deterministic first solution
 (``PATH_CHEAPEST_ARC``) improved by guided local search within a time limit (Voudouris & Tsang's
@@ -238,7 +239,8 @@ def order_poses(
     Parameters
     ----------
     q_deg : array, shape (M, n), joint readings in degrees, in the given (e.g. selection) order.
-    joint_speed_deg_s : speed limit per joint (or one for all), degrees per second.
+    joint_speed_deg_s : speed limit per joint (or one for all), degrees per second (mm per
+        second for a prismatic joint).
     home_deg : optional home pose (n,), degrees: the order starts and ends there.
     time_limit_s : wall-clock budget of the OR-Tools search, seconds (> 0); each repair round
         after a colliding move gets a quarter of it.

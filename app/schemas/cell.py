@@ -86,7 +86,9 @@ class OrderOptions(Strict):
     """How to order the selected poses for measuring (joint-space travel time)."""
 
     joint_speed_deg_s: list[Number] | Number = Field(
-        90.0, description="Speed limit per joint (or one for all), degrees per second."
+        90.0,
+        description="Speed limit per joint (or one for all), degrees per second (mm per second"
+        " for a prismatic joint).",
     )
     home: list[Number] | None = Field(
         None, description="Home pose (degrees): the order starts and ends there."

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from core.capsules import link_capsules, nonadjacent_pairs, obstacle_clearance, pair_clearance
 from core.geometry import Box
@@ -67,3 +68,18 @@ def test_mdh_chain_polylines_are_contiguous_and_end_at_the_tcp() -> None:
     # Total polyline length is pose-independent (rigid links), equal at every pose.
     length = np.linalg.norm(caps.end - caps.start, axis=2).sum(axis=0)
     np.testing.assert_allclose(length, length[0], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["iiwa14", "ur10_urdf", "puma560_track"])
+def test_urdf_and_prismatic_chains_get_capsules_through_their_joint_origins(name: str) -> None:
+    # URDF robots (and a prismatic track) lower to the same chain: one polyline per movable
+    # joint through its origin frame, ending at the TCP, rigid between joints.
+    model = load_example(name)
+    lim = model.joint_limits_deg()
+    q = np.random.default_rng(4).uniform(lim[:, 0], lim[:, 1], size=(12, model.n_joints))
+    caps = link_capsules(model, q, 40.0)
+    np.testing.assert_allclose(caps.end[-1], tcp_positions(model, q), atol=1e-9)
+    assert sorted(set(caps.link.tolist())) == list(range(model.n_joints))
+    for k in range(model.n_joints):
+        idx = np.flatnonzero(caps.link == k)
+        np.testing.assert_allclose(caps.end[idx[:-1]], caps.start[idx[1:]], atol=1e-9)
