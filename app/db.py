@@ -180,7 +180,7 @@ class Store:
             return None if row is None else dict(row.result)
 
     def get_request(self, kind: str, result_id: str) -> dict[str, Any] | None:
-        """The stored request of a selection or calibration, or None."""
+        """The stored request body of a selection or calibration, or None."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             row = session.get(table, result_id)
