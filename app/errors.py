@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import traceback
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -95,8 +96,20 @@ def at(*loc: str | int) -> Iterator[None]:
     except InputError:
         raise
     except CoreInputError as exc:
-        where = loc if loc or exc.field is None else (exc.field,)
+        where = loc if loc or exc.field is None else field_loc(exc.field)
         raise InputError(("body", *where), str(exc)) from exc
+
+
+_FIELD_PART = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def field_loc(field: str) -> tuple[str | int, ...]:
+    """A core error's dotted/indexed field path as a loc: ``"work.q[2][1]"`` → ``("work", "q",
+    2, 1)`` (pydantic's shape, so clients read engine and schema errors alike)."""
+    parts: list[str | int] = []
+    for name, index in _FIELD_PART.findall(field):
+        parts.append(int(index) if index else name)
+    return tuple(parts) or (field,)
 
 
 def _clean(value: Any) -> Any:

@@ -21,8 +21,9 @@ STATUSES: tuple[str, ...] = get_args(Status)
 Measure = Literal["pose", "position", "x", "y", "z"]
 MEASURES: tuple[str, ...] = get_args(Measure)
 
-#: Selection criteria: D (ln det, the seed's O1), E (smallest eigenvalue), A (trace of inverse).
-Criterion = Literal["D", "E", "A"]
+#: Selection criteria: D (ln det, the seed's O1), E (smallest eigenvalue), A (trace of inverse),
+#: I (task space: the predicted TCP variance over the work poses, tr(W C); issue 13).
+Criterion = Literal["D", "E", "A", "I"]
 CRITERIA: tuple[str, ...] = get_args(Criterion)
 
 #: Selection methods.

@@ -28,10 +28,12 @@ from app.errors import InputError, NotFoundError, at
 from app.runner import in_thread
 from app.schemas.common import RobotRef, StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
+from app.task_space import calibration_poses, run_args, task_space_body
 from core.feasibility import check_poses
 from core.ordering import order_poses
 from core.robot import RobotModel
 from core.selection import DEFAULT_SEED, select_poses
+from core.task_space_selection import select_for_work
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
 
@@ -58,7 +60,7 @@ async def create_selection(
 ) -> dict[str, Any]:
     """Select ``count`` of the candidates maximizing the criterion; stored before answering."""
     check_count(len(body.candidates), settings.max_candidates, ("body", "candidates"), "candidates")
-    if body.count > len(body.candidates):
+    if body.count is not None and body.count > len(body.candidates):
         raise InputError(
             ("body", "count"),
             f"count ({body.count}) is larger than the number of candidates"
@@ -67,7 +69,7 @@ async def create_selection(
     model = await resolve_robot(body, store)
     ids, q, kinds = pose_arrays(model, body.candidates, "candidates")
     required = required_indices(ids, body.required)
-    if len(required) > body.count:
+    if body.count is not None and len(required) > body.count:
         raise InputError(
             ("body", "required"),
             f"{len(required)} required candidates do not fit in count ({body.count})",
@@ -91,7 +93,7 @@ async def create_selection(
                     f"({check.reason[index]})",
                 )
         keep = np.flatnonzero(check.feasible)
-        if body.count > keep.size:
+        if body.count is not None and body.count > keep.size:
             why = ", ".join(f"{r} {n}" for r, n in check.counts.items() if n)
             raise InputError(
                 ("body", "count"),
@@ -101,23 +103,53 @@ async def create_selection(
     position = {int(i): k for k, i in enumerate(keep)}
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
-    with at():
-        result = await runner.run(
-            "selection",
-            select_poses,
+    seed = DEFAULT_SEED if body.seed is None else body.seed
+    sub_ids = [ids[i] for i in keep]
+    created_at = datetime.now(UTC).isoformat()
+    if body.criterion == "I" or any(
+        v is not None for v in (body.measured, body.work, body.calibration_id)
+    ):
+        # task space and the next best poses (issue 13): app/task_space.py converts
+        calibrated = await calibration_poses(body, store)
+        args, kwargs, keep_i = run_args(
             model,
+            body,
+            sub_ids,
             q[keep],
             kinds[keep],
-            body.count,
-            criterion=body.criterion,
-            method=body.method,
-            required=tuple(position[i] for i in required),
-            parameters=names,
-            noise=core_noise(body.noise),
-            time_limit_s=limit,
-            seed=DEFAULT_SEED if body.seed is None else body.seed,
+            [position[i] for i in required],
+            names,
+            limit,
+            calibrated,
+            seed,
         )
-    chosen = [int(keep[i]) for i in result.selected]
+        with at():
+            result_i = await runner.run("selection", select_for_work, *args, **kwargs)
+        base = task_space_body(result_i, sub_ids, keep_i)
+        base |= {"id": new_id(), "created_at": created_at}
+        chosen = [int(keep[i]) for i in base["selected_index"]]
+    else:
+        assert body.count is not None  # the request validator requires it for D, E and A
+        with at():
+            result = await runner.run(
+                "selection",
+                select_poses,
+                model,
+                q[keep],
+                kinds[keep],
+                body.count,
+                criterion=body.criterion,
+                method=body.method,
+                required=tuple(position[i] for i in required),
+                parameters=names,
+                noise=core_noise(body.noise),
+                time_limit_s=limit,
+                seed=seed,
+            )
+        base = SelectionResponse.from_result(
+            result, sub_ids, id=new_id(), created_at=created_at
+        ).model_dump(mode="json")
+        chosen = [int(keep[i]) for i in result.selected]
     sequence = chosen
     if body.order is not None:
         options = order_kwargs(body.order)
@@ -137,10 +169,7 @@ async def create_selection(
     cell_out["poses"] = [
         {"id": ids[i], "q": q[i].tolist(), "measure": str(kinds[i])} for i in sequence
     ]
-    response = SelectionResponse.from_result(
-        result, [ids[i] for i in keep], id=new_id(), created_at=datetime.now(UTC).isoformat()
-    )
-    out = response.model_dump(mode="json") | {"selected_index": chosen, "n_candidates": len(ids)}
+    out = base | {"selected_index": chosen, "n_candidates": len(ids)}
     out = SelectionResponse.model_validate(out | cell_out).model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     await in_thread(store.put_result, "selection", out["id"], request, out)
@@ -155,6 +184,30 @@ async def list_selections(
 ) -> dict[str, Any]:
     """Ids of stored selections, newest first."""
     return {"items": await in_thread(store.list_results, "selection", limit, offset)}
+
+
+@router.get(
+    "/{selection_id}/accuracy.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "A PNG figure."}},
+    summary="Accuracy map of a selection",
+)
+async def get_accuracy_map(selection_id: ResultId, store: StoreDep) -> Response:
+    """The work poses' TCPs coloured by the predicted TCP σ before and after the selection
+    (a selection made with ``accuracy_map: true``; 404 otherwise)."""
+    result = await in_thread(store.get_result, "selection", selection_id)
+    if result is None:
+        raise NotFoundError(f"no stored selection with id {selection_id!r}")
+    amap = result.get("accuracy_map")
+    if not amap:
+        raise NotFoundError(
+            f"selection {selection_id!r} has no accuracy map; select with criterion 'I' and"
+            " accuracy_map: true"
+        )
+    from app.plots import figure_accuracy_map, png_bytes
+
+    fig = figure_accuracy_map(amap["tcp_mm"], amap["std_before_mm"], amap["std_after_mm"])
+    return Response(content=await in_thread(png_bytes, fig), media_type="image/png")
 
 
 @router.get("/{selection_id}", response_model=SelectionResponse, summary="Read a selection")
