@@ -3,11 +3,12 @@ by id, with an HTML report."""
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Path, Query, UploadFile
+from fastapi import APIRouter, File, Form, Path, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse
 
 from app.analysis import observability
@@ -217,12 +218,32 @@ async def create_calibration(
     return await run_job(job, request, store, runner)
 
 
+async def refuse_unknown_form_fields(request: Request) -> None:
+    """422 naming every form field the route does not declare (as JSON bodies refuse extra keys):
+    a mistyped option (``noise_mm`` for ``noise_position_mm``) must not be dropped silently."""
+    declared = [p.alias for p in request.scope["route"].dependant.body_params]
+    form = await request.form()  # parsed already for the declared fields; cached by Starlette
+    unknown = sorted(set(form.keys()) - set(declared))
+    if not unknown:
+        return
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, declared, n=1, cutoff=0.5)
+        hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    raise InputError(
+        ("body", unknown[0]),
+        f"unknown form field{'s' if len(unknown) > 1 else ''} {', '.join(hints)}; this upload"
+        f" takes {', '.join(declared)}",
+    )
+
+
 @router.post(
     "/csv",
     response_model=CalibrationResponse,
     summary="Calibrate (CSV file upload)",
 )
 async def create_calibration_csv(
+    request: Request,
     store: StoreDep,
     runner: RunnerDep,
     settings: SettingsDep,
@@ -251,6 +272,7 @@ async def create_calibration_csv(
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
 ) -> dict[str, Any]:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
+    await refuse_unknown_form_fields(request)
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()
     try:

@@ -180,3 +180,17 @@ def test_csv_errors_name_line_and_column(client: TestClient) -> None:
     assert r.status_code == 404
     r = client.post("/v1/calibrations/csv", data={"robot_id": "seed"})
     assert r.status_code == 422
+
+
+def test_csv_upload_refuses_unknown_form_fields(client: TestClient) -> None:
+    """A mistyped option is refused by name, as JSON refuses extra keys (never dropped)."""
+    text = "q1,q2,q3,q4,q5,q6,measure,value1\n0,0,0,0,0,0,x,1\n"
+    r = client.post(
+        "/v1/calibrations/csv",
+        data={"robot_id": "seed", "noise_mm": "0.02", "zzz": "1"},
+        files={"file": ("a.csv", text, "text/csv")},
+    )
+    d = _error(r)
+    assert d["loc"] == ["body", "noise_mm"]
+    assert "'noise_mm'" in d["msg"] and "'zzz'" in d["msg"]
+    assert "did you mean 'noise_position_mm'" in d["msg"] and "robot_id" in d["msg"]
