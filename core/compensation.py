@@ -40,6 +40,8 @@ from core.robot import ModelError, RobotModel
 
 #: Starting configurations tried per target when no nominal command is given.
 DEFAULT_STARTS = 8
+FULL_TURN_DEG = 360.0
+HALF_TURN_DEG = 180.0
 
 
 class CompensationError(ValueError):
@@ -58,7 +60,9 @@ class CompensationResult:
         position targets.
     reachable : array (T,) bool, the tolerances are met.
     within_limits : array (T,) bool, ``q_deg`` is within the joint limits.
-    correction_deg : array (T, n), ``q_deg − q_nominal`` (zeros' worth of NaN without commands).
+    correction_deg : array (T, n), ``q_deg − q_nominal`` as the smallest signed angle in
+        [−180, 180) degrees (``q_deg`` itself is the equivalent angle within the limits); NaN
+        without commands.
     iterations : iterations run (the slowest target).
     status : ``"converged"`` (every target reachable and within limits), ``"partial"``.
     message : what happened, in words.
@@ -232,12 +236,17 @@ def _solve_path(
 
 def _wrap_to_limits(q: np.ndarray, start: np.ndarray, limits: np.ndarray) -> np.ndarray:
     """Shift each angle by whole turns into the limits (nearest the start) when possible."""
-    shifts = 360.0 * np.arange(-2, 3)
+    shifts = FULL_TURN_DEG * np.arange(-2, 3)
     cand = q[..., None] + shifts  # (T, n, 5)
     inside = (cand >= limits[None, :, 0, None]) & (cand <= limits[None, :, 1, None])
     dist = np.abs(cand - start[..., None]) + np.where(inside, 0.0, 1e6)
     best = np.argmin(dist, axis=-1)
     return np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
+
+
+def _signed_angle_deg(delta: np.ndarray) -> np.ndarray:
+    """Angle differences (degrees) as the smallest signed angle, in [−180, 180)."""
+    return (delta + HALF_TURN_DEG) % FULL_TURN_DEG - HALF_TURN_DEG
 
 
 def compensate(
@@ -424,7 +433,9 @@ def _compensate(
             f"{n_out} solution(s) outside the joint limits: {np.flatnonzero(~within)[:20].tolist()}"
         )
     status = "converged" if n_unreach == 0 and n_out == 0 else "partial"
-    correction = q - q_cmd if q_cmd is not None else np.full_like(q, np.nan)
+    # The smallest signed angle: q was shifted by whole turns into the limits, so q − q_cmd can
+    # be a turn off (355.5° for a −4.5° correction).
+    correction = _signed_angle_deg(q - q_cmd) if q_cmd is not None else np.full_like(q, np.nan)
     return CompensationResult(
         q_deg=q,
         residual_mm=pos,

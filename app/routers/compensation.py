@@ -76,6 +76,7 @@ async def compensate_targets(
             nominal=nominal,
             tolerance_mm=body.tolerance_mm,
             max_iterations=body.max_iterations,
+            match=body.match,
         )
     return {
         "q": floats(result.q_deg),

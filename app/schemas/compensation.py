@@ -28,7 +28,9 @@ class CompensationRequest(RobotRef):
         None, description="TCP targets in the base frame (x, y, z mm; rx, ry, rz degrees)."
     )
     match: Literal["pose", "position"] = Field(
-        "pose", description="'pose': reach position and orientation; 'position': position only."
+        "pose",
+        description="'pose': reach position and orientation; 'position': position only (for"
+        " 'targets' and for the targets that 'q' defines alike).",
     )
     q: list[list[Number]] | None = Field(
         None,
@@ -53,6 +55,13 @@ class CompensationRequest(RobotRef):
         if self.targets is not None and self.q is not None and len(self.targets) != len(self.q):
             raise ValueError(
                 f"'targets' ({len(self.targets)}) and 'q' ({len(self.q)}) differ in length"
+            )
+        if self.targets is not None and (
+            self.nominal is not None or self.nominal_robot_id is not None
+        ):
+            raise ValueError(
+                "'nominal' / 'nominal_robot_id' only turn 'q' into targets; with 'targets' given"
+                " they would have no effect: drop them, or drop 'targets'"
             )
         if self.nominal is not None and self.nominal_robot_id is not None:
             raise ValueError("give at most one of 'nominal' and 'nominal_robot_id'")
@@ -81,7 +90,8 @@ class CompensationResponse(BaseModel):
         description="Remaining orientation error per target, degrees (null for position targets)."
     )
     correction_deg: list[list[float | None]] = Field(
-        description="q − nominal command, degrees (null without commands)."
+        description="q − nominal command, degrees, the smallest signed angle in [−180, 180)"
+        " (null without commands)."
     )
     reachable: list[bool] = Field(description="The tolerances are met.")
     within_limits: list[bool] = Field(description="Corrected command within the joint limits.")
