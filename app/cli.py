@@ -6,6 +6,17 @@ import argparse
 from collections.abc import Sequence
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default, except where the help already says it or there
+    is none to show (None, a flag's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if action.default in (None, False) or "default" in text.lower():
+            return text
+        return super()._get_help_string(action)
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -25,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="observa",
         description="Observability-optimal measurement poses and robot calibration.",
+        formatter_class=DefaultsHelpFormatter,
     )
     commands = parser.add_subparsers(dest="command", required=True)
     serve = commands.add_parser(
@@ -32,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="serve the HTTP API (configure with OBSERVA_* environment variables)",
         description="Serve app.main:app with uvicorn. Settings come from OBSERVA_* variables "
         "(OBSERVA_DATABASE_URL, OBSERVA_API_KEY, ...; see the README).",
+        formatter_class=DefaultsHelpFormatter,
     )
     serve.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
@@ -41,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--log-level",
         default="info",
         choices=["critical", "error", "warning", "info", "debug", "trace"],
+        help="uvicorn's log level",
     )
     serve.set_defaults(handler=_serve)
     # The study's own options are parsed by app.study (imported only when asked for).
@@ -59,7 +73,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "study":
         from app import study
 
-        sub = argparse.ArgumentParser(prog="observa study", description="The seed's study.")
+        sub = argparse.ArgumentParser(
+            prog="observa study",
+            description="The seed's study.",
+            formatter_class=DefaultsHelpFormatter,
+        )
         study.add_arguments(sub)
         study_args = sub.parse_args(rest)
         return int(study.run(study_args))

@@ -938,11 +938,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"observa study: {exc}", file=sys.stderr)
         return 2
     name = args.robot if args.robot in example_names() else nominal.name
-    result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
+    try:
+        result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
+    except ValueError as exc:  # the engine's input errors (e.g. M below the parameter count)
+        print(f"observa study: {exc}", file=sys.stderr)
+        return 2
     paths = write_outputs(result, args.out)
     summary = result.summary()
     _print_summary(summary, paths, sys.stdout.write)
+    failed = failed_checks(summary)
+    if failed:
+        print(f"observa study: {len(failed)} check(s) failed: {'; '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def failed_checks(summary: dict[str, Any]) -> list[str]:
+    """``"M=<m>: <check>"`` for every check of the summary that did not pass."""
+    sizes = summary["sizes"]
+    return [f"M={e['M']}: {name}" for e in sizes for name, ok in e["checks"].items() if not ok]
 
 
 def _is_pair_file(spec: str) -> bool:
@@ -983,7 +997,13 @@ def _print_summary(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python3 -m app.study``."""
-    parser = argparse.ArgumentParser(prog="observa study", description=__doc__.split("\n")[0])
+    from app.cli import DefaultsHelpFormatter
+
+    parser = argparse.ArgumentParser(
+        prog="observa study",
+        description=__doc__.split("\n")[0],
+        formatter_class=DefaultsHelpFormatter,
+    )
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

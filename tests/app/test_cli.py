@@ -40,3 +40,56 @@ def test_study_is_delegated(monkeypatch) -> None:
     monkeypatch.setattr(app.study, "run", run)
     assert cli.main(["study", "--subsets", "7"]) == 3
     assert got == {"subsets": 7}
+
+
+def _quick_study(tmp_path, *extra: str) -> list[str]:
+    return ["study", "--draws", "4", "--repeats", "1", "--estimator", "gauss-newton",
+            "--selection-method", "exchange", "--no-progress", "--out", str(tmp_path / "out"),
+            *extra]  # fmt: skip
+
+
+def test_study_input_errors_are_one_line_not_a_traceback(tmp_path, capsys) -> None:
+    assert cli.main(_quick_study(tmp_path, "--sizes", "10")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("observa study: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err and "27 identifiable parameters" in err
+
+
+def test_failed_study_checks_exit_nonzero_naming_them(tmp_path, capsys, monkeypatch) -> None:
+    import app.study
+
+    real_summary = app.study.study_summary
+
+    def one_check_fails(result):  # the real summary, with one check turned to a failure
+        summary = real_summary(result)
+        summary["sizes"][0]["checks"]["selected_o1_at_least_best_random"] = False
+        return summary
+
+    assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 0
+    monkeypatch.setattr(app.study, "study_summary", one_check_fails)
+    assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 1
+    err = capsys.readouterr().err
+    assert "1 check(s) failed: M=40: selected_o1_at_least_best_random" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "shown"),
+    [
+        (
+            ["study", "--help"],
+            [
+                "--draws DRAWS random subsets per M (default: 500)",
+                "jig reading, mm (default: 0.02)",
+                "subset sizes M (default: [60, 90, 120])",
+            ],
+        ),
+        (["serve", "--help"], ["(default 127.0.0.1)", "uvicorn's log level (default: info)"]),
+    ],
+)
+def test_help_shows_the_defaults(argv, shown, capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for default in shown:
+        assert default in text, (default, text)
