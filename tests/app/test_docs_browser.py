@@ -45,17 +45,23 @@ def test_docs_list_every_operation(docs_page):
     assert "Unable to render this definition" not in text and "OAS 3.1" in text
 
 
+def _block(method: str, path: str) -> str:
+    """The operation's element, found by what the page shows (ids follow the operation ids)."""
+    return (
+        "Array.from(document.querySelectorAll('.opblock')).find(b =>"
+        f" b.querySelector('.opblock-summary-method')?.innerText === '{method}' &&"
+        f" b.querySelector('.opblock-summary-path')?.getAttribute('data-path') === '{path}')"
+    )
+
+
 @pytest.mark.parametrize(
-    ("operation", "answer_key"),
-    [
-        ("operations-kinematics-forward_v1_fk_post", '"frames"'),
-        ("operations-selections-create_selection_v1_selections_post", '"selected"'),
-    ],
+    ("method", "path", "answer_key"),
+    [("POST", "/v1/fk", '"frames"'), ("POST", "/v1/selections", '"selected"')],
 )
-def test_try_it_out_with_the_worked_example_answers_200(docs_page, operation, answer_key):
+def test_try_it_out_with_the_worked_example_answers_200(docs_page, method, path, answer_key):
     _, browser = docs_page
-    block = f"document.getElementById('{operation}')"
-    assert browser.evaluate(_click(f"{block}.querySelector('.opblock-summary-control')"))
+    block = f"({_block(method, path)})"
+    assert browser.evaluate(_click(f"{block}?.querySelector('.opblock-summary-control')"))
     browser.wait_for(_click(f"{block}.querySelector('.try-out__btn')"), what="Try it out")
     body = browser.wait_for(
         f"{block}.querySelector('textarea.body-param__text')?.value", what="the request body"
