@@ -7,6 +7,8 @@ Format
 * The first other line is the header. Columns, by name (case and surrounding spaces ignored,
   any order):
 
+  ``id`` (optional)
+      the measurement's (the pose's) id, unique in the file; default the row index ``0, 1, …``;
   ``q1 … qn``
       joint readings in degrees, one column per joint, numbered from 1 without gaps;
   ``measure``
@@ -27,6 +29,10 @@ Format
 
 Writing produces this format with all six value columns and numbers in shortest round-trip
 form (``repr``), so reading a written file gives back the same measurements exactly.
+
+A *measuring plan* (:func:`format_plan_csv`) is this format with an ``id`` column and every value
+cell empty: the operator fills in the values at the robot and uploads the same file.
+:func:`parse_plan_csv` reads a plan, filled in or not (empty value cells are NaN).
 """
 
 from __future__ import annotations
@@ -36,11 +42,13 @@ import io
 import math
 import os
 import re
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from core.measurement_set import VALUE_COUNT, MeasurementError, MeasurementSet
-from core.measurements import KINDS
+from core.measurements import KINDS, check_kinds
 
 _Q = re.compile(r"^q(\d+)$")
 _VALUE = re.compile(r"^value(\d+)$")
@@ -60,14 +68,44 @@ class MeasurementFileError(MeasurementError):
         self.column = column
 
 
-def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
-    """Column indices of q1..qn, measure, value1..valueK."""
+@dataclass(frozen=True)
+class MeasurementTable:
+    """The rows of a measurement file or plan, with their ids and file lines.
+
+    Attributes
+    ----------
+    ids : tuple of str, one per row (the ``id`` column, or the row index).
+    lines : tuple of int, the 1-based file line of each row.
+    q_deg : array, shape (N, n), joint readings in degrees.
+    kinds : array, shape (N,), the measurement kinds.
+    values : array, shape (N, 6), mm / degrees, NaN where a cell is empty or unused.
+    """
+
+    ids: tuple[str, ...]
+    lines: tuple[int, ...]
+    q_deg: np.ndarray
+    kinds: np.ndarray
+    values: np.ndarray
+
+    def measurement_set(self) -> MeasurementSet:
+        """The rows as a :class:`MeasurementSet` (every value a kind uses must be present)."""
+        return MeasurementSet(self.q_deg, self.kinds, self.values)
+
+
+def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int], int | None]:
+    """Column indices of q1..qn, measure, value1..valueK and id (None without one)."""
     names = [c.strip().lower() for c in cells]
     q_cols: dict[int, int] = {}
     v_cols: dict[int, int] = {}
     measure = None
+    id_col = None
     for col, name in enumerate(names):
         shown = cells[col].strip()
+        if name == "id":
+            if id_col is not None:
+                raise MeasurementFileError("the column appears twice", line, shown)
+            id_col = col
+            continue
         if (m := _Q.match(name)) is not None:
             slot, target = int(m.group(1)), q_cols
         elif (m := _VALUE.match(name)) is not None:
@@ -79,7 +117,7 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
             continue
         else:
             raise MeasurementFileError(
-                "unknown column; expected q1..qn, measure, value1..value6", line, shown
+                "unknown column; expected id, q1..qn, measure, value1..value6", line, shown
             )
         if slot in target:
             raise MeasurementFileError("the column appears twice", line, shown)
@@ -106,6 +144,7 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
         [q_cols[i] for i in sorted(q_cols)],
         measure,
         [v_cols[i] for i in sorted(v_cols)],
+        id_col,
     )
 
 
@@ -130,6 +169,20 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
     ------
     MeasurementFileError naming the line and the column.
     """
+    return _parse(text, require_values=True).measurement_set()
+
+
+def parse_measurement_table(text: str) -> MeasurementTable:
+    """Measurements from CSV text with their ids and file lines (every value present)."""
+    return _parse(text, require_values=True)
+
+
+def parse_plan_csv(text: str) -> MeasurementTable:
+    """A measuring plan (:func:`format_plan_csv`), its value cells filled in or empty (NaN)."""
+    return _parse(text, require_values=False)
+
+
+def _parse(text: str, require_values: bool) -> MeasurementTable:
     if text.startswith("\ufeff"):
         text = text[1:]
     lines = text.splitlines()
@@ -142,7 +195,7 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
     delimiter = ";" if ("," not in header_text and ";" in header_text) else ","
     rows = list(csv.reader([ln for _, ln in numbered], delimiter=delimiter))
     header = [c for c in rows[0]]
-    q_cols, m_col, v_cols = _header(header, header_line)
+    q_cols, m_col, v_cols, id_col = _header(header, header_line)
     names = [h.strip() for h in header]
     if len(numbered) == 1:
         raise MeasurementFileError("the file has a header but no measurements", header_line)
@@ -150,12 +203,23 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
     q = np.empty((n_meas, len(q_cols)))
     values = np.full((n_meas, 6), np.nan)
     kinds = []
+    ids: list[str] = []
+    seen: dict[str, int] = {}
     for r, ((line, _), cells) in enumerate(zip(numbered[1:], rows[1:], strict=True)):
         if len(cells) > len(header) and any(c.strip() for c in cells[len(header) :]):
             raise MeasurementFileError(
                 f"{len(cells)} fields, but the header has {len(header)} columns", line
             )
         cells = [c.strip() for c in cells] + [""] * (len(header) - len(cells))
+        ident = str(r) if id_col is None else cells[id_col]
+        if ident == "":
+            raise MeasurementFileError("missing id", line, names[id_col])
+        if ident in seen:
+            raise MeasurementFileError(
+                f"id {ident!r} appears twice (first on line {seen[ident]})", line, "id"
+            )
+        seen[ident] = line
+        ids.append(ident)
         for j, col in enumerate(q_cols):
             if cells[col] == "":
                 raise MeasurementFileError("missing joint reading", line, names[col])
@@ -177,6 +241,8 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
         for j, col in enumerate(v_cols):
             cell = cells[col]
             if j < need:
+                if cell == "" and not require_values:
+                    continue  # a plan's cell still to fill in
                 if cell == "":
                     raise MeasurementFileError(
                         f"missing value: {kind!r} takes {need} value(s)", line, names[col]
@@ -189,25 +255,74 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
                     names[col],
                 )
         kinds.append(kind)
-    return MeasurementSet(q, np.array(kinds), values)
+    return MeasurementTable(
+        ids=tuple(ids),
+        lines=tuple(line for line, _ in numbered[1:]),
+        q_deg=q,
+        kinds=np.array(kinds),
+        values=values,
+    )
 
 
-def format_measurements_csv(measurements: MeasurementSet) -> str:
-    """CSV text of ``measurements`` (header ``q1..qn,measure,value1..value6``), exact round trip."""
+def _columns(n_joints: int, with_ids: bool) -> list[str]:
+    return (
+        (["id"] if with_ids else [])
+        + [f"q{i}" for i in range(1, n_joints + 1)]
+        + ["measure"]
+        + [f"value{i}" for i in range(1, 7)]
+    )
+
+
+def _check_ids(ids: Sequence[str] | None, n_rows: int) -> list[str] | None:
+    if ids is None:
+        return None
+    out = [str(i) for i in ids]
+    if len(out) != n_rows:
+        raise MeasurementFileError(f"ids: expected {n_rows} ids (one per row), got {len(out)}")
+    if len(set(out)) != len(out) or any(i == "" for i in out):
+        raise MeasurementFileError("ids: expected unique, non-empty ids")
+    return out
+
+
+def format_measurements_csv(measurements: MeasurementSet, ids: Sequence[str] | None = None) -> str:
+    """CSV text of ``measurements`` (header ``[id,]q1..qn,measure,value1..value6``), exact round
+    trip; with ``ids`` (one per measurement) the ``id`` column comes first."""
+    names = _check_ids(ids, measurements.n_measurements)
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    n = measurements.n_joints
-    writer.writerow(
-        [f"q{i}" for i in range(1, n + 1)] + ["measure"] + [f"value{i}" for i in range(1, 7)]
-    )
+    writer.writerow(_columns(measurements.n_joints, names is not None))
     for i in range(measurements.n_measurements):
         vals = measurements.value_list(i)
         writer.writerow(
-            [repr(float(v)) for v in measurements.q_deg[i]]
+            ([] if names is None else [names[i]])
+            + [repr(float(v)) for v in measurements.q_deg[i]]
             + [str(measurements.kinds[i])]
             + [repr(v) for v in vals]
             + [""] * (6 - len(vals))
         )
+    return out.getvalue()
+
+
+def format_plan_csv(ids: Sequence[str], q_deg: np.ndarray, kinds: str | Sequence[str]) -> str:
+    """A measuring plan: the upload's CSV columns ``id,q1..qn,measure,value1..value6``, one row
+    per pose in the given (measuring) order, every value cell empty.
+
+    Parameters
+    ----------
+    ids : one unique id per pose.
+    q_deg : array, shape (N, n), joint commands in degrees.
+    kinds : the measurement kind of every pose, or one for all.
+    """
+    q = np.asarray(q_deg, dtype=float)
+    if q.ndim != 2 or q.shape[0] == 0 or not np.all(np.isfinite(q)):
+        raise MeasurementFileError(f"q: expected finite angles, shape (N, n), got {q.shape}")
+    names = _check_ids(ids, q.shape[0])
+    kind_arr = check_kinds(kinds, q.shape[0])
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(_columns(q.shape[1], True))
+    for i in range(q.shape[0]):
+        writer.writerow([names[i]] + [repr(float(v)) for v in q[i]] + [str(kind_arr[i])] + [""] * 6)
     return out.getvalue()
 
 

@@ -4,7 +4,10 @@ import pytest
 from core.measurement_io import (
     MeasurementFileError,
     format_measurements_csv,
+    format_plan_csv,
+    parse_measurement_table,
     parse_measurements_csv,
+    parse_plan_csv,
     read_measurements_csv,
     write_measurements_csv,
 )
@@ -31,6 +34,40 @@ def test_round_trip_is_exact(tmp_path):
     np.testing.assert_array_equal(back.kinds, ms.kinds)
     np.testing.assert_array_equal(back.values, ms.values)  # NaN padding included
     assert format_measurements_csv(back) == path.read_text()
+
+
+def test_a_plan_filled_in_is_the_upload():
+    """The plan's rows (ids, q, kinds; values empty) read back exactly; filled in with the
+    values it parses as measurements with the plan's ids and file lines."""
+    ms = _mixed()
+    ids = [f"p{i:02d}" for i in range(ms.n_measurements)]
+    plan = format_plan_csv(ids, ms.q_deg, ms.kinds)
+    header, first = plan.splitlines()[:2]
+    assert header == "id," + HEADER.strip() and first.endswith("," + "," * 5)
+    table = parse_plan_csv(plan)
+    assert table.ids == tuple(ids) and table.lines == tuple(range(2, 2 + len(ids)))
+    np.testing.assert_array_equal(table.q_deg, ms.q_deg)
+    np.testing.assert_array_equal(table.kinds, ms.kinds)
+    assert np.all(np.isnan(table.values))
+    with pytest.raises(MeasurementFileError, match="line 2, column 'value1': missing value"):
+        parse_measurement_table(plan)
+    filled = format_measurements_csv(ms, ids=ids)
+    assert filled.splitlines()[0] == header
+    done = parse_measurement_table(filled)
+    assert done.ids == tuple(ids)
+    np.testing.assert_array_equal(done.measurement_set().values, ms.values)
+    np.testing.assert_array_equal(parse_measurements_csv(filled).values, ms.values)
+
+
+def test_plan_ids_are_unique_and_present():
+    text = "id,q1,measure,value1\na,0,x,\na,1,x,\n"
+    with pytest.raises(MeasurementFileError, match="line 3, column 'id'.*first on line 2"):
+        parse_plan_csv(text)
+    with pytest.raises(MeasurementFileError, match="line 2, column 'id': missing id"):
+        parse_plan_csv("id,q1,measure,value1\n,0,x,\n")
+    with pytest.raises(MeasurementFileError, match="ids"):
+        format_plan_csv(["a", "a"], np.zeros((2, 1)), "x")
+    assert parse_plan_csv("q1,measure,value1\n0,x,\n1,y,2.5\n").ids == ("0", "1")
 
 
 def test_written_header_and_rows_follow_the_documented_columns():
