@@ -31,7 +31,7 @@ from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import Noise, RobotRef, StoredList
 from core.estimation import calibrate
-from core.measurement_io import parse_measurements_csv
+from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
 from core.robot import RobotModel
@@ -254,7 +254,8 @@ async def create_calibration_csv(
             " 'q1,...,qn,measure,value1,...,value6' (core.measurement_io): joint readings in"
             " degrees; value1 the coordinate for x/y/z, value1..3 x, y, z mm for 'position',"
             " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty."
-            " Measurement ids are the row indices '0', '1', ..."
+            " An optional 'id' column names the measurements (a selection's plan.csv has it);"
+            " without it the ids are the row indices '0', '1', ..."
         ),
     ],
     robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
@@ -280,14 +281,15 @@ async def create_calibration_csv(
     except UnicodeDecodeError:
         raise InputError(("body", "file"), "the CSV file is not UTF-8 text") from None
     with at("file"):
-        ms = await runner.run("csv", parse_measurements_csv, text)
+        table = await runner.run("csv", parse_measurement_table, text)
+        ms = table.measurement_set()
     if ms.n_joints != model.n_joints:
         raise InputError(
             ("body", "file"),
             f"the file has {ms.n_joints} joint columns (q1..q{ms.n_joints}); the robot"
             f" {robot_id!r} has {model.n_joints} joints",
         )
-    ids = [str(i) for i in range(ms.n_measurements)]
+    ids = list(table.ids)
     check_count(len(ids), settings.max_candidates, ("body", "file"), "measurements")
     names = None
     if parameters is not None and parameters.strip():

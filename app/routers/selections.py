@@ -5,7 +5,9 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, Path, Query
+from fastapi.responses import Response
 
 from app.body import offloaded_body
 from app.convert import (
@@ -23,6 +25,8 @@ from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
+from core.measurement_io import format_plan_csv
+from core.measuring_order import measuring_order
 from core.selection import select_poses
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
@@ -47,9 +51,33 @@ def _opt(value: float | None) -> float | None:
     return None if value is None else finite_or_none(value)
 
 
-def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
-    """The response body (without id/created_at) of a core ``SelectionResult``."""
+def select_in_measuring_order(
+    model: Any, q: np.ndarray, kinds: np.ndarray, count: int, **options: Any
+) -> tuple[Any, np.ndarray]:
+    """``select_poses``, then the order to measure the selected poses in (core.measuring_order):
+    the result and the candidate positions in measuring order."""
+    result = select_poses(model, q, kinds, count, **options)
+    chosen = np.asarray(result.selected, dtype=int)
+    return result, chosen[measuring_order(q[chosen]).order]
+
+
+def selection_body(
+    result: Any,
+    ids: list[str],
+    count: int,
+    q: np.ndarray | None = None,
+    kinds: np.ndarray | None = None,
+    order: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """The response body (without id/created_at) of a core ``SelectionResult``; with the
+    candidates' ``q``, ``kinds`` and the measuring ``order``, the selected poses themselves."""
     selected = [int(i) for i in result.selected]
+    poses = []
+    if q is not None and kinds is not None and order is not None:
+        poses = [
+            {"id": ids[int(i)], "q": [float(v) for v in q[int(i)]], "measure": str(kinds[int(i)])}
+            for i in order
+        ]
     bound = None
     if result.bound is not None:
         bound = {
@@ -64,6 +92,7 @@ def selection_body(result: Any, ids: list[str], count: int) -> dict[str, Any]:
     return {
         "selected": [ids[i] for i in selected],
         "selected_index": selected,
+        "poses": poses,
         "indices": indices_out(result.indices),
         "bound": bound,
         "logdet": finite_or_none(result.logdet),
@@ -105,9 +134,9 @@ async def create_selection(
     names = parameter_names(model, body.parameters)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
     with at():
-        result = await runner.run(
+        result, order = await runner.run(
             "selection",
-            select_poses,
+            select_in_measuring_order,
             model,
             q,
             kinds,
@@ -122,7 +151,7 @@ async def create_selection(
         )
     out = {
         "id": new_id(),
-        **selection_body(result, ids, body.count),
+        **selection_body(result, ids, body.count, q, kinds, order),
         "created_at": datetime.now(UTC).isoformat(),
     }
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
@@ -141,10 +170,43 @@ async def list_selections(
     return {"items": await in_thread(store.list_results, "selection", limit, offset)}
 
 
-@router.get("/{selection_id}", response_model=SelectionResponse, summary="Read a selection")
-async def get_selection(selection_id: ResultId, store: StoreDep) -> dict[str, Any]:
-    """The stored selection exactly as it was returned, or 404."""
+async def _stored(store: Any, selection_id: str) -> dict[str, Any]:
     result = await in_thread(store.get_result, "selection", selection_id)
     if result is None:
         raise NotFoundError(f"no stored selection with id {selection_id!r}")
     return result
+
+
+@router.get("/{selection_id}", response_model=SelectionResponse, summary="Read a selection")
+async def get_selection(selection_id: ResultId, store: StoreDep) -> dict[str, Any]:
+    """The stored selection exactly as it was returned, or 404."""
+    return await _stored(store, selection_id)
+
+
+@router.get(
+    "/{selection_id}/plan.csv",
+    response_class=Response,
+    summary="The measuring plan as CSV",
+    responses={
+        200: {
+            "content": {"text/csv": {}},
+            "description": "The calibration upload's CSV columns (id,q1..qn,measure,"
+            "value1..value6), one row per selected pose in measuring order, value cells empty.",
+        }
+    },
+)
+async def selection_plan(selection_id: ResultId, store: StoreDep) -> Response:
+    """The selected poses as the file to fill in at the robot and upload to
+    ``POST /v1/calibrations/csv`` (core.measurement_io's format; the ids are the poses' ids)."""
+    stored = await _stored(store, selection_id)
+    poses = stored.get("poses") or []
+    if not poses:
+        raise NotFoundError(f"selection {selection_id!r} was stored without its poses (older)")
+    text = format_plan_csv(
+        [p["id"] for p in poses], np.array([p["q"] for p in poses]), [p["measure"] for p in poses]
+    )
+    return Response(
+        text,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="plan-{selection_id}.csv"'},
+    )

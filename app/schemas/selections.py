@@ -93,6 +93,12 @@ class SelectionResponse(BaseModel):
     id: str = Field(description="Id of the stored selection (GET /v1/selections/{id}).")
     selected: list[str] = Field(description="Ids of the selected candidates, in selection order.")
     selected_index: list[int] = Field(description="Their positions in the 'candidates' list.")
+    poses: list[Pose] = Field(
+        default_factory=list,
+        description="The selected poses (id, q, measure) in measuring order: a short joint-space"
+        " path from home (all joints 0); GET /v1/selections/{id}/plan.csv is this as a CSV to"
+        " fill in.",
+    )
     indices: Indices = Field(description="Indices of the selected poses' identified columns.")
     bound: Bound | None = Field(description="Optimality certificate, when one was computed.")
     logdet: float | None = Field(description="ln det(EᵀE) of the selection (null when −∞).")

@@ -38,6 +38,38 @@ def test_selection_is_consistent_stored_and_readable(client: TestClient) -> None
     assert sel["id"] in [x["id"] for x in client.get("/v1/selections").json()["items"]]
 
 
+def test_selection_answers_its_poses_in_measuring_order_and_a_plan(client: TestClient) -> None:
+    """The selected poses themselves (id, q, measure), ordered for a short joint path from
+    home, and the same as the CSV the calibration upload takes, value cells empty."""
+    from core.measurement_io import parse_plan_csv
+    from core.measuring_order import joint_travel_deg
+
+    cands = candidates(client, 120, "xyz", seed=4)
+    body = {"robot_id": "seed", "candidates": cands, "count": 30, "method": "greedy"}
+    sel = client.post("/v1/selections", json=body).json()
+    by_id = {c["id"]: c for c in cands}
+    poses = sel["poses"]
+    assert sorted(p["id"] for p in poses) == sorted(sel["selected"])
+    for p in poses:
+        assert p["q"] == by_id[p["id"]]["q"] and p["measure"] == by_id[p["id"]]["measure"]
+    home = np.zeros(6)
+    travel = joint_travel_deg(np.array([p["q"] for p in poses]), home)
+    in_selection_order = joint_travel_deg(np.array([by_id[i]["q"] for i in sel["selected"]]), home)
+    assert travel < 0.8 * in_selection_order
+    assert client.get(f"/v1/selections/{sel['id']}").json()["poses"] == poses
+    r = client.get(f"/v1/selections/{sel['id']}/plan.csv")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/csv")
+    assert f"plan-{sel['id']}.csv" in r.headers["content-disposition"]
+    assert r.text.splitlines()[0] == (
+        "id,q1,q2,q3,q4,q5,q6,measure,value1,value2,value3,value4,value5,value6"
+    )
+    plan = parse_plan_csv(r.text)
+    assert list(plan.ids) == [p["id"] for p in poses]
+    np.testing.assert_array_equal(plan.q_deg, [p["q"] for p in poses])
+    assert list(plan.kinds) == [p["measure"] for p in poses] and np.all(np.isnan(plan.values))
+    assert client.get("/v1/selections/nope/plan.csv").status_code == 404
+
+
 def test_exchange_is_no_worse_than_greedy_and_beats_random(client: TestClient) -> None:
     cands = candidates(client, 150, "xyz")
     runs = {}
