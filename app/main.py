@@ -31,6 +31,7 @@ from app.routers import (
     observability,
     robots,
     selections,
+    simulations,
 )
 from app.runner import EngineRunner, in_thread
 from app.schemas.common import V1_ERRORS
@@ -56,7 +57,16 @@ def seed_store(store: Store) -> None:
         store.ensure_robot(name, load_example(name).to_dict(), "example")
 
 
-_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation)
+_RESOURCES = (
+    robots,
+    fk,
+    observability,
+    candidates,
+    selections,
+    simulations,
+    calibrations,
+    compensation,
+)
 
 
 class ObservaAPI(FastAPI):

@@ -13,7 +13,7 @@ that value; a position or pose: a random direction of that length on its positio
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -148,3 +148,35 @@ def simulate_measurements(
     MeasurementSet with values in interface units (core.measurement_set).
     """
     return simulate(real, q_deg, kinds, noise, seed, outlier_fraction, outlier_mm, rng).measurements
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """How far a simulated "real" robot lies from its nominal model: every geometric parameter
+    shifted by an independent ``N(0, σ²)``, σ = ``length_mm`` for lengths (mm) and ``angle_deg``
+    for angles (degrees); ``seed`` makes it reproducible."""
+
+    length_mm: float = 0.5
+    angle_deg: float = 0.05
+    seed: int | None = 0
+
+
+def perturbed_robot(
+    nominal: RobotModel, perturbation: Perturbation, parameters: Sequence[str] | None = None
+) -> RobotModel:
+    """A "real" robot to try calibration on: ``nominal`` with ``parameters`` (default: every
+    geometric parameter) shifted at random as :class:`Perturbation` says."""
+    from core.errors import InputError
+    from core.robot import ANGLE_FIELDS
+
+    for name in ("length_mm", "angle_deg"):
+        value = getattr(perturbation, name)
+        if not (np.isfinite(value) and value >= 0):
+            raise InputError(f"expected a non-negative finite number, got {value}", field=name)
+    names = nominal.parameter_names() if parameters is None else list(parameters)
+    nominal.check_parameter_names(names)
+    angle = np.array([n.partition(".")[2] in ANGLE_FIELDS for n in names])
+    sigma = np.where(angle, np.radians(perturbation.angle_deg), perturbation.length_mm)
+    shift = np.random.default_rng(perturbation.seed).normal(size=len(names)) * sigma
+    real = nominal.with_parameters(names, nominal.parameter_vector(names) + shift)
+    return replace(real, name=f"{nominal.name} (perturbed, seed {perturbation.seed})")

@@ -100,3 +100,29 @@ def test_measurement_set_is_read_only_and_subsets():
     sub = ms.subset([4, 1])
     assert list(sub.kinds) == ["y", "y"]
     np.testing.assert_array_equal(sub.q_deg, ms.q_deg[[4, 1]])
+
+
+def test_perturbed_robot_moves_each_parameter_by_its_sigma():
+    """Lengths shift by ~length_mm, angles by ~angle_deg (checked over many parameters by their
+    sample spread), reproducibly, and the nominal's limits and name stay recognisable."""
+    from core.robot import ANGLE_FIELDS
+    from core.simulation import Perturbation, perturbed_robot
+
+    nominal = load_example("ur10")
+    spec = Perturbation(length_mm=2.0, angle_deg=0.5, seed=4)
+    real = perturbed_robot(nominal, spec)
+    names = nominal.parameter_names()
+    delta = real.parameter_vector(names) - nominal.parameter_vector(names)
+    angle = np.array([n.partition(".")[2] in ANGLE_FIELDS for n in names])
+    assert 1.0 < np.std(delta[~angle]) < 3.0
+    assert 0.25 < np.degrees(np.std(delta[angle])) < 0.75
+    assert real == perturbed_robot(nominal, spec) and real != perturbed_robot(
+        nominal, Perturbation(2.0, 0.5, seed=5)
+    )
+    np.testing.assert_array_equal(real.joint_limits_deg(), nominal.joint_limits_deg())
+    assert "perturbed" in real.name
+    only = perturbed_robot(nominal, spec, parameters=["j2.a"])
+    changed = only.parameter_vector(names) != nominal.parameter_vector(names)
+    assert [n for n, c in zip(names, changed, strict=True) if c] == ["j2.a"]
+    with pytest.raises(ValueError, match="length_mm"):
+        perturbed_robot(nominal, Perturbation(length_mm=-1.0))
