@@ -1,4 +1,5 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn) and ``observa study`` (:mod:`app.study`)."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa simulate`` (:mod:`app.simulate`)
+and ``observa study`` (:mod:`app.study`)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if action.default in (None, False) or "default" in text.lower():
+        if action.default is None or action.default is False or "default" in text.lower():
             return text
         return super()._get_help_string(action)
 
@@ -57,6 +58,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="uvicorn's log level",
     )
     serve.set_defaults(handler=_serve)
+    from app import simulate
+
+    sim = commands.add_parser(
+        "simulate",
+        help="fill in a measuring plan with simulated measurements (try it without a robot)",
+        description=simulate.DESCRIPTION,
+        formatter_class=DefaultsHelpFormatter,
+    )
+    simulate.add_arguments(sim)
+    sim.set_defaults(handler=simulate.run)
     # The study's own options are parsed by app.study (imported only when asked for).
     commands.add_parser(
         "study",

@@ -93,3 +93,39 @@ def test_help_shows_the_defaults(argv, shown, capsys) -> None:
     text = " ".join(capsys.readouterr().out.split())
     for default in shown:
         assert default in text, (default, text)
+
+
+def test_simulate_fills_in_a_plan(tmp_path, capsys) -> None:
+    """The plan's rows come back with the 'real' robot's values (noise-free here: exactly its
+    TCP), the ids kept, gross errors where reported; bad input is one line, exit 2."""
+    import numpy as np
+
+    from core.kinematics import tcp_positions
+    from core.measurement_io import format_plan_csv, parse_measurement_table
+    from core.robot import RobotModel, load_example
+
+    q = np.random.default_rng(1).uniform(-90, 90, size=(12, 6))
+    kinds = ["x", "y", "z", "position"] * 3
+    ids = [f"p{i}" for i in range(12)]
+    plan = tmp_path / "plan.csv"
+    plan.write_text(format_plan_csv(ids, q, kinds))
+    out, real_out = tmp_path / "measured.csv", tmp_path / "real.json"
+    argv = ["simulate", "--plan", str(plan), "--out", str(out), "--real-out", str(real_out)]
+    assert cli.main([*argv, "--noise-mm", "1e-12", "--perturb-mm", "1", "--gross", "2"]) == 0
+    table = parse_measurement_table(out.read_text())
+    assert table.ids == tuple(ids) and list(table.kinds) == kinds
+    import json
+
+    real = RobotModel.from_dict(json.loads(real_out.read_text()))
+    assert real != load_example("seed") and "perturbed" in real.name
+    p = tcp_positions(real, q)
+    first = np.array([p[i, "xyz".index(k)] if k in "xyz" else p[i, 0] for i, k in enumerate(kinds)])
+    off = np.abs(table.values[:, 0] - first) > 1.0
+    assert off.sum() == 2  # the two gross errors (2 mm), everything else exact
+    np.testing.assert_allclose(table.values[~off, 0], first[~off], atol=1e-6)
+    err = capsys.readouterr().err
+    assert "12 measurements" in err and "gross errors at" in err
+    assert cli.main(["simulate", "--plan", str(tmp_path / "none.csv")]) == 2
+    assert cli.main(["simulate", "--plan", str(plan), "--gross", "13"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and all(line.startswith("observa simulate: ") for line in err)
