@@ -64,6 +64,11 @@ __all__ = [
 ]
 
 ROBUST_LOSSES = ("none", "huber", "cauchy")
+#: The default loss: Cauchy, f_scale = 2.385 σ (σ the given noise, or the inliers' MAD): as
+#: efficient as least squares (95 %) on clean data, and a few gross errors (a mis-read jig, a
+#: tracker beam break) are flagged instead of pulling the fit. ``"none"`` asks for plain least
+#: squares.
+DEFAULT_ROBUST = "cauchy"
 #: f_scale in units of the noise σ: 95 % asymptotic efficiency under Gaussian noise.
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
@@ -432,7 +437,7 @@ def calibrate(
     measurements: MeasurementSet,
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
-    robust: str = "none",
+    robust: str = DEFAULT_ROBUST,
     validation: MeasurementSet | None = None,
     max_iterations: int = 100,
 ) -> CalibrationResult:
@@ -447,7 +452,8 @@ def calibrate(
     noise : σ per position coordinate (mm) and orientation axis (degrees): row weights, and the
         known σ of the statistics. Default: ``Noise()`` weights (1 mm ≙ 1°) and σ estimated
         from the residuals.
-    robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
+    robust : ``"cauchy"`` (default, :data:`DEFAULT_ROBUST`), ``"huber"`` or ``"none"``
+        (plain least squares).
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
 
@@ -636,7 +642,8 @@ def _calibrate(
         n_big = int(np.sum(big > scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)))
         if n_big:
             warnings.append(
-                f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
+                f"{n_big} measurement(s) lie beyond 3σ of the fit; robust='cauchy' (the default)"
+                " flags gross errors instead of fitting them"
             )
     status = "converged" if converged else "max_iterations"
     message = (

@@ -263,7 +263,9 @@ async def create_calibration_csv(
         str | None,
         Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
     ] = None,
-    robust: Annotated[Robust, Form(description="'none', 'huber' or 'cauchy'.")] = "none",
+    robust: Annotated[
+        Robust, Form(description="'cauchy' (default; robust), 'huber' or 'none' (plain LSQ).")
+    ] = "cauchy",
     noise_position_mm: Annotated[
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
     ] = None,

@@ -51,7 +51,7 @@ def _example() -> dict[str, Any]:
     return {
         "robot_id": "seed",
         "measurements": measurements,
-        "robust": "none",
+        "robust": "cauchy",
         "noise": {"position_mm": 0.02, "orientation_deg": 0.01},
     }
 
@@ -78,7 +78,10 @@ class CalibrationRequest(RobotRef):
     measurements: list[Measurement] = Field(min_length=1, description="The measurements.")
     parameters: Parameters
     robust: Robust = Field(
-        "none", description="Loss: 'none' (least squares), 'huber' or 'cauchy' (outliers)."
+        "cauchy",
+        description="Loss: 'cauchy' (default: robust, f_scale 2.385 σ with σ the given noise or"
+        " the inliers' MAD; gross errors are flagged in 'outliers'), 'huber', or 'none' (plain"
+        " least squares).",
     )
     noise: Noise | None = Field(
         None, description="Measurement noise σ (mm, degrees): row weights and known σ."

@@ -131,7 +131,7 @@ def test_csv_upload_gives_the_same_calibration_as_json(client: TestClient) -> No
         [m["q"] for m in meas], [m["measure"] for m in meas], [m["value"] for m in meas]
     )
     text = format_measurements_csv(ms)
-    form = {"robot_id": "seed", "noise_position_mm": "0.02", "robust": "none"}
+    form = {"robot_id": "seed", "noise_position_mm": "0.02"}  # both: the default loss
     r = client.post(
         "/v1/calibrations/csv", data=form, files={"file": ("jig.csv", text, "text/csv")}
     )
@@ -180,6 +180,28 @@ def test_csv_errors_name_line_and_column(client: TestClient) -> None:
     assert r.status_code == 404
     r = client.post("/v1/calibrations/csv", data={"robot_id": "seed"})
     assert r.status_code == 422
+
+
+def test_the_default_loss_flags_a_gross_error(client: TestClient) -> None:
+    """One 2 mm blunder among 60 jig readings: by default it is flagged (robust), the inlier
+    RMS and reduced χ² are reported beside the all-measurement RMS, and the model is as good
+    as without the blunder; plain least squares is still there on request, and its warning
+    points at the default, not at another loss."""
+    poses = candidates(client, 60, "xyz", seed=12)
+    meas = jig_measurements(poses, 0.02, seed=3)
+    meas[17]["value"] = [meas[17]["value"][0] + 2.0]
+    body = {"robot_id": "seed", "measurements": meas, "noise": {"position_mm": 0.02}}
+    out = client.post("/v1/calibrations", json=body).json()
+    assert out["robust"] == "cauchy" and meas[17]["id"] in out["outliers"]
+    assert len(out["outliers"]) <= 2  # the blunder, and at most one 3σ false alarm
+    assert out["rms_after_inliers_mm"] < 0.03 < out["rms_after_mm"]
+    assert 0.3 < out["reduced_chi2"] < 3.0
+    real = load_example("seed", "real")
+    assert position_rms(model_of(out["robot"]), real) < 0.1
+    plain = client.post("/v1/calibrations", json={**body, "robust": "none"}).json()
+    assert plain["outliers"] == [] and plain["rms_after_mm"] > 0.1
+    assert any("robust='cauchy' (the default)" in w for w in plain["warnings"])
+    assert not any("huber" in w for w in plain["warnings"])
 
 
 def test_csv_upload_refuses_unknown_form_fields(client: TestClient) -> None:

@@ -154,7 +154,7 @@ def test_robust_loss_survives_and_flags_gross_errors(robust):
     q = _random_q(NOMINAL, 60, seed=0)
     sim = simulate(REAL, q, JIG, NOISE, seed=100, outlier_fraction=0.05, outlier_mm=5.0)
     q_eval = _random_q(NOMINAL, 500, seed=98)
-    plain = calibrate(NOMINAL, sim.measurements, noise=NOISE)
+    plain = calibrate(NOMINAL, sim.measurements, noise=NOISE, robust="none")
     res = calibrate(NOMINAL, sim.measurements, noise=NOISE, robust=robust)
     pred = _cramer_rao(REAL, sim.measurements, list(res.parameters), q_eval)
     err = _tcp_rms(res.model, REAL, q_eval)
@@ -245,7 +245,7 @@ def test_validation_rms_on_held_out_measurements(jig):
 def test_explicit_parameters_are_used_and_checked(jig):
     ms, _ = jig
     names = ["j2.a", "j3.d", "tool.x", "tool.y", "tool.z"]
-    res = calibrate(NOMINAL, ms, parameters=names, noise=NOISE)
+    res = calibrate(NOMINAL, ms, parameters=names, noise=NOISE, robust="none")
     assert res.parameters == tuple(names) and len(res.estimates) == 5
     assert any("held at nominal" in w for w in res.warnings)
     assert any("residuals are" in w for w in res.warnings)  # 5 parameters cannot explain it all
