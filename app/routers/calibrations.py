@@ -26,10 +26,12 @@ from app.convert import (
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.limits import checked_poses
 from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import Noise, RobotRef, StoredList
+from core.diagnosis import misfit_reasons, misfit_warning
 from core.estimation import calibrate
 from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
@@ -55,19 +57,22 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    warnings: tuple[str, ...] = ()
 
 
 def measurement_set(
-    model: RobotModel, items: list[Measurement], where: str
-) -> tuple[MeasurementSet, list[str]]:
-    """The core MeasurementSet of request measurements, with their ids (default: index)."""
+    model: RobotModel, items: list[Measurement], where: str, allow_outside_limits: bool = False
+) -> tuple[MeasurementSet, list[str], list[str]]:
+    """The core MeasurementSet of request measurements, their ids (default: index) and the
+    unit warnings (422 for a pose outside the joint limits unless allowed)."""
     check_joint_counts(model, [m.q for m in items], ("body", where), "q")
     ids = unique_ids([m.id for m in items], where, "measurement")
     with at():
         ms = MeasurementSet.from_lists(
             [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
         )
-    return ms, ids
+    warnings = checked_poses(model, ms.q_deg, ids, where, allow_outside_limits)
+    return ms, ids, warnings
 
 
 def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
@@ -167,11 +172,25 @@ async def run_job(
     with at():
         result, analysis, note = await runner.run("calibration", _compute, job)
     body = calibration_body(job, result, analysis)
+    body["warnings"] = list(job.warnings) + body["warnings"]
     if note is not None:
         body["warnings"].append(note)
     calibration_id = new_id()
-    robot_id = f"cal-{calibration_id}"
-    await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
+    reasons = misfit_reasons(
+        result.reduced_chi2, job.noise is not None, len(result.outliers), len(job.ids)
+    )
+    if reasons:
+        body["warnings"].append(misfit_warning(reasons))
+    robot_id: str | None = f"cal-{calibration_id}"
+    if result.converged and not reasons:
+        await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
+    else:
+        robot_id = None  # a model that did not converge or does not fit is not for use
+        why = "did not converge" if not result.converged else "does not fit the measurements"
+        body["warnings"].append(
+            f"the calibrated model {why}: it is not stored as a robot (no robot_id); fix the"
+            " set-up and calibrate again"
+        )
     out = {
         "id": calibration_id,
         "created_at": datetime.now(UTC).isoformat(),
@@ -198,10 +217,11 @@ async def create_calibration(
             len(body.validation), settings.max_candidates, ("body", "validation"), "measurements"
         )
     model = await resolve_robot(body, store)
-    ms, ids = measurement_set(model, body.measurements, "measurements")
+    allow = body.allow_outside_limits
+    ms, ids, unit_warnings = measurement_set(model, body.measurements, "measurements", allow)
     validation = None
     if body.validation:
-        validation = measurement_set(model, body.validation, "validation")[0]
+        validation = measurement_set(model, body.validation, "validation", allow)[0]
     job = Job(
         nominal=model,
         nominal_robot_id=body.robot_id,
@@ -213,6 +233,7 @@ async def create_calibration(
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        warnings=tuple(unit_warnings),
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -273,6 +294,9 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    allow_outside_limits: Annotated[
+        bool, Form(description="Accept rows outside the joint limits (default: 422).")
+    ] = False,
 ) -> dict[str, Any]:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     await refuse_unknown_form_fields(request)
@@ -292,6 +316,9 @@ async def create_calibration_csv(
             f" {robot_id!r} has {model.n_joints} joints",
         )
     ids = list(table.ids)
+    unit_warnings = checked_poses(
+        model, ms.q_deg, ids, "file", allow_outside_limits, lines=table.lines
+    )
     check_count(len(ids), settings.max_candidates, ("body", "file"), "measurements")
     names = None
     if parameters is not None and parameters.strip():
@@ -312,6 +339,7 @@ async def create_calibration_csv(
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        warnings=tuple(unit_warnings),
     )
     request = {
         "robot_id": robot_id,
@@ -321,6 +349,7 @@ async def create_calibration_csv(
         "robust": robust,
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
+        "allow_outside_limits": allow_outside_limits,
     }
     return await run_job(job, request, store, runner)
 

@@ -8,6 +8,7 @@ from app.body import offloaded_body
 from app.convert import check_count, check_joint_counts
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import at
+from app.limits import checked_poses
 from app.schemas.common import Frame
 from app.schemas.fk import FKRequest, FKResponse
 from core.kinematics import tcp_frames
@@ -26,6 +27,8 @@ async def forward(
     check_joint_counts(model, body.q, ("body", "q"), None)
     with at("q"):
         q = model.check_q(body.q)
+    ids = [str(i) for i in range(q.shape[0])]
+    checked_poses(model, q, ids, "q", body.allow_outside_limits, nested=False)
     frames = await runner.run("fk", tcp_frames, model, q)
     keys = ("x", "y", "z", "rx", "ry", "rz")
     return FKResponse(

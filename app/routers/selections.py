@@ -21,6 +21,7 @@ from app.convert import (
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.limits import checked_poses
 from app.responses import finite_json
 from app.runner import in_thread
 from app.schemas.common import StoredList
@@ -125,6 +126,7 @@ async def create_selection(
         )
     model = await resolve_robot(body, store)
     ids, q, kinds = pose_arrays(model, body.candidates, "candidates")
+    unit_warnings = checked_poses(model, q, ids, "candidates", body.allow_outside_limits)
     required = required_indices(ids, body.required)
     if len(required) > body.count:
         raise InputError(
@@ -154,6 +156,7 @@ async def create_selection(
         **selection_body(result, ids, body.count, q, kinds, order),
         "created_at": datetime.now(UTC).isoformat(),
     }
+    out["warnings"] = unit_warnings + out["warnings"]
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     out = finite_json(out)
     await in_thread(store.put_result, "selection", out["id"], request, out)

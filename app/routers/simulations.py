@@ -13,6 +13,7 @@ from app.body import offloaded_body
 from app.convert import check_count, core_noise, pose_arrays
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.limits import checked_poses
 from app.runner import in_thread
 from app.schemas.common import Pose, RobotRef
 from app.schemas.simulations import SimulationRequest, SimulationResponse
@@ -92,6 +93,7 @@ async def create_simulation(
     where = "poses" if body.poses is not None else "selection_id"
     check_count(len(poses), settings.max_candidates, ("body", where), "poses")
     ids, q, kinds = pose_arrays(nominal, poses, where)
+    checked_poses(nominal, q, ids, where, body.allow_outside_limits)
     gross = body.gross_errors
     with at():
         ms, gross_mask = await runner.run(
@@ -113,8 +115,12 @@ async def create_simulation(
         )
     return {
         "measurements": [
-            {"id": ids[i], "q": ms.q_deg[i].tolist(), "measure": str(ms.kinds[i]),
-             "value": (v[0] if len(v := ms.value_list(i)) == 1 else v)}
+            {
+                "id": ids[i],
+                "q": ms.q_deg[i].tolist(),
+                "measure": str(ms.kinds[i]),
+                "value": (v[0] if len(v := ms.value_list(i)) == 1 else v),
+            }
             for i in range(ms.n_measurements)
         ],  # fmt: skip
         "real": real.to_dict(),

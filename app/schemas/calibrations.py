@@ -19,6 +19,7 @@ from app.schemas.common import (
     Strict,
     with_example,
 )
+from app.schemas.limits import AllowOutsideLimits
 from app.schemas.observability import Dependency
 
 Robust = Literal["none", "huber", "cauchy"]
@@ -90,6 +91,7 @@ class CalibrationRequest(RobotRef):
         None, description="Held-out measurements; gives 'validation_rms_mm'."
     )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
+    allow_outside_limits: AllowOutsideLimits = False
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."
     )
@@ -126,7 +128,10 @@ class CalibrationResponse(BaseModel):
     id: str = Field(description="Id of the stored calibration (GET /v1/calibrations/{id}).")
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
     robot: Robot = Field(description="The calibrated model (same shape as the input robot).")
-    robot_id: str = Field(description="Id under which the calibrated model is stored.")
+    robot_id: str | None = Field(
+        description="Id under which the calibrated model is stored as a robot ('cal-<id>');"
+        " null when it did not converge or does not fit the measurements (see 'warnings')."
+    )
     nominal: Robot = Field(description="The nominal model that was calibrated.")
     nominal_robot_id: str | None = Field(description="Its id, when given by robot_id.")
     estimates: list[Estimate] = Field(description="Estimated parameters, in column order.")

@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from app.schemas.common import EXAMPLE_Q, Frame, Number, RobotRef, with_example
+from app.schemas.limits import AllowOutsideLimits
 
 
 def _example() -> dict[str, Any]:
@@ -21,6 +22,7 @@ class FKRequest(RobotRef):
     q: list[list[Number]] = Field(
         min_length=1, description="Joint readings, degrees: one list of n per pose."
     )
+    allow_outside_limits: AllowOutsideLimits = False
 
 
 class FKResponse(BaseModel):

@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from app.schemas.common import EXAMPLE_Q, Indices, Noise, Parameters, Pose, RobotRef, with_example
+from app.schemas.limits import AllowOutsideLimits
 
 
 def _example() -> dict[str, Any]:
@@ -29,6 +30,7 @@ class ObservabilityRequest(RobotRef):
     noise: Noise | None = Field(
         None, description="Measurement noise; whitens E and enables 'predicted_rms_mm'."
     )
+    allow_outside_limits: AllowOutsideLimits = False
 
 
 class Dependency(BaseModel):

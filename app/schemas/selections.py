@@ -17,6 +17,7 @@ from app.schemas.common import (
     RobotRef,
     with_example,
 )
+from app.schemas.limits import AllowOutsideLimits
 
 Method = Literal["auto", "greedy", "exchange", "relaxation"]
 
@@ -65,6 +66,7 @@ class SelectionRequest(RobotRef):
         " which is also the default).",
     )
     seed: int | None = Field(None, ge=0, le=2**63 - 1, description="Random seed (reproducible).")
+    allow_outside_limits: AllowOutsideLimits = False
 
 
 class Bound(BaseModel):

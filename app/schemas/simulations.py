@@ -19,6 +19,7 @@ from app.schemas.common import (
     Strict,
     with_example,
 )
+from app.schemas.limits import AllowOutsideLimits
 
 
 def _example() -> dict[str, Any]:
@@ -79,6 +80,7 @@ class SimulationRequest(RobotRef):
     seed: int | None = Field(
         0, ge=0, le=2**63 - 1, description="Random seed of the noise and the blunders."
     )
+    allow_outside_limits: AllowOutsideLimits = False
     format: Literal["json", "csv"] = Field(
         "json",
         description="'json': the measurements as POST /v1/calibrations takes them; 'csv': the"
