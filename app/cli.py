@@ -1,10 +1,12 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa simulate`` (:mod:`app.simulate`)
-and ``observa study`` (:mod:`app.study`)."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa simulate`` (:mod:`app.simulate`),
+``observa study`` (:mod:`app.study`), ``observa --version``."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+
+from app.version import __version__
 
 
 class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -39,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Observability-optimal measurement poses and robot calibration.",
         formatter_class=DefaultsHelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     serve = commands.add_parser(
         "serve",

@@ -56,9 +56,9 @@ def test_study_input_errors_are_one_line_not_a_traceback(tmp_path, capsys) -> No
 
 
 def test_failed_study_checks_exit_nonzero_naming_them(tmp_path, capsys, monkeypatch) -> None:
-    import app.study
+    import app.study.results
 
-    real_summary = app.study.study_summary
+    real_summary = app.study.results.study_summary
 
     def one_check_fails(result):  # the real summary, with one check turned to a failure
         summary = real_summary(result)
@@ -66,7 +66,7 @@ def test_failed_study_checks_exit_nonzero_naming_them(tmp_path, capsys, monkeypa
         return summary
 
     assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 0
-    monkeypatch.setattr(app.study, "study_summary", one_check_fails)
+    monkeypatch.setattr(app.study.results, "study_summary", one_check_fails)
     assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 1
     err = capsys.readouterr().err
     assert "1 check(s) failed: M=40: selected_o1_at_least_best_random" in err
@@ -129,3 +129,12 @@ def test_simulate_fills_in_a_plan(tmp_path, capsys) -> None:
     assert cli.main(["simulate", "--plan", str(plan), "--gross", "13"]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 2 and all(line.startswith("observa simulate: ") for line in err)
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from app.version import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"observa {__version__}"
