@@ -23,6 +23,10 @@ _RANDOM = "#4c72b0"
 _SELECTED = "#c44e52"
 _LOW = "#dd8452"
 _HIGH = "#55a868"
+#: Outliers, in every figure that shows them (used for nothing else, so a page can find them).
+OUTLIER_COLOR = "#e3001b"
+#: Most bins of a residual histogram.
+MAX_BINS = 30
 
 
 def _figure(width_in: float, height_in: float) -> Figure:
@@ -158,23 +162,54 @@ def figure_residual_histograms(
     return fig
 
 
+def residual_bins(values_mm: np.ndarray) -> np.ndarray:
+    """Histogram bin edges that fit the values: numpy's ``"auto"`` rule (the larger of the
+    Sturges and Freedman–Diaconis counts) over their range, at most :data:`MAX_BINS` bins."""
+    v = np.asarray(values_mm, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return np.array([0.0, 1.0])
+    if v.max() == v.min():  # one value: one bin around it
+        half = max(abs(float(v[0])) * 0.1, 1e-6)
+        return np.array([v[0] - half, v[0] + half])
+    edges = np.histogram_bin_edges(v, bins="auto")
+    if len(edges) - 1 > MAX_BINS:
+        edges = np.linspace(v.min(), v.max(), MAX_BINS + 1)
+    return edges
+
+
 def figure_calibration_residuals(
     before_mm: np.ndarray,
     after_mm: np.ndarray,
+    outliers: np.ndarray | None = None,
+    labels: Sequence[str] | None = None,
 ) -> Figure:
-    """Residual per measurement before and after calibration (left), and after alone (right).
+    """Residual per measurement before and after calibration (left), and the inliers' residuals
+    after as a histogram (right); outliers drawn as crosses in :data:`OUTLIER_COLOR`, named.
 
     Parameters
     ----------
     before_mm, after_mm : arrays (N,), one residual magnitude per measurement, mm.
+    outliers : array (N,) of bool, the measurements the robust loss flagged (default none).
+    labels : N names shown next to the outliers (ids, file lines; default the index).
     """
     before = np.asarray(before_mm, dtype=float)
     after = np.asarray(after_mm, dtype=float)
+    n = len(after)
+    out = np.zeros(n, dtype=bool) if outliers is None else np.asarray(outliers, dtype=bool)
+    names = [str(i) for i in range(n)] if labels is None else list(labels)
     fig = _figure(9.5, 3.4)
     ax, ax2 = fig.subplots(1, 2, width_ratios=[2, 1])
     idx = np.arange(len(before))
     ax.plot(idx, before, "o", ms=3, color=_LOW, label="before")
-    ax.plot(np.arange(len(after)), after, "o", ms=3, color=_HIGH, label="after")
+    ax.plot(idx[~out], after[~out], "o", ms=3, color=_HIGH, label="after")
+    if out.any():
+        ax.plot(idx[out], after[out], "X", ms=9, color=OUTLIER_COLOR, label="outlier (after)")
+        for i in np.flatnonzero(out):
+            ax.annotate(
+                names[i], (idx[i], after[i]), xytext=(4, 4), textcoords="offset points",
+                fontsize=7, color=OUTLIER_COLOR,
+            )  # fmt: skip
     positive = np.concatenate([before[before > 0], after[after > 0]])
     if positive.size and positive.max() / max(positive.min(), 1e-12) > 50:
         ax.set_yscale("log")
@@ -183,10 +218,14 @@ def figure_calibration_residuals(
     ax.set_title("residual per measurement", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    ax2.hist(after[np.isfinite(after)], bins=20, color=_HIGH, alpha=0.8)
-    ax2.set_xlabel("|residual| after (mm)")
+    inliers = after[~out & np.isfinite(after)]
+    ax2.hist(inliers, bins=residual_bins(inliers), color=_HIGH, alpha=0.8)
+    ax2.set_xlabel("|residual| after, inliers (mm)")
     ax2.set_ylabel("measurements")
-    ax2.set_title("after calibration", fontsize=9)
+    title = "after calibration"
+    if out.any():
+        title += f" ({int(out.sum())} outlier(s) left out)"
+    ax2.set_title(title, fontsize=9)
     ax2.grid(alpha=0.3)
     return fig
 

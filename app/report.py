@@ -3,9 +3,11 @@
 One self-contained page: inline CSS, figures as ``data:image/png;base64`` URIs (app.plots), no
 script or style from the network, so it reads the same in a browser on an offline cell PC or
 saved to a file. It shows what the stored calibration holds and skips what it does not:
-the summary (RMS and max before/after, convergence), the residual of every measurement before
-and after, the parameter table with standard errors, the estimated errors with ±2σ bars, the
-correlation of the estimates, the observability indices of the measured set, and the
+the headline (the inliers' RMS after calibration, the outliers named by id and file line), the
+summary (RMS and max before/after, reduced χ², convergence), the residual of every measurement
+before and after with the outliers marked, the x/y/z breakdown of the residuals, the calibrated
+model as a download, the parameter table with standard errors, the estimated errors with ±2σ
+bars, the correlation of the estimates, the observability indices of the measured set, and the
 unidentifiable parameters with their dependencies.
 
 The input is the stored calibration as ``GET /v1/calibrations/{id}`` returns it (a dict); the
@@ -14,7 +16,9 @@ keys it uses are listed in :data:`KNOWN_KEYS`. Missing or null keys are left out
 
 from __future__ import annotations
 
+import base64
 import html
+import json
 import math
 from collections.abc import Iterable, Mapping
 from typing import Any
@@ -77,7 +81,10 @@ th { background: #f4f4f4; } td.name, th.name { text-align: left; font-family: mo
 .ok { color: #1a7f37; } .bad { color: #cf222e; }
 img.figure { max-width: 100%; height: auto; border: 1px solid #eee; margin: 0.4em 0; }
 ul.warn li { color: #9a6700; }
-.scroll { max-height: 28em; overflow-y: auto; display: inline-block; }
+.headline { font-size: 1.15em; background: #f6f8fa; border-left: 4px solid #1a7f37;
+            padding: 0.5em 0.9em; }
+.outlier { color: #e3001b; font-weight: bold; }
+a.download { display: inline-block; margin: 0.3em 0; }
 footer { color: #888; font-size: 0.8em; margin-top: 2em; }
 """
 
@@ -165,6 +172,118 @@ def _residual_arrays(cal: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray, li
     return None
 
 
+def _outlier_names(cal: Mapping[str, Any]) -> list[str]:
+    """The flagged measurements as people find them: id, and the CSV line for uploads."""
+    res = cal.get("residuals")
+    if isinstance(res, list) and res and all(isinstance(r, Mapping) for r in res):
+        return [
+            str(r.get("id", i)) + (f" (line {r['line']})" if r.get("line") is not None else "")
+            for i, r in enumerate(res)
+            if r.get("outlier")
+        ]
+    return [str(o) for o in cal.get("outliers") or []]
+
+
+def _headline(cal: Mapping[str, Any]) -> str:
+    """The inliers' RMS after calibration, with what it leaves out (the outliers by name)."""
+    inlier = _num(cal.get("rms_after_inliers_mm"))
+    if inlier is None:
+        inlier = _num(cal.get("rms_after_mm"))
+    if inlier is None:
+        return ""
+    names = _outlier_names(cal)
+    n = _num(cal.get("n_measurements"))
+    text = f"Inlier RMS after calibration: <b>{_fmt(inlier, 4)} mm</b>"
+    if n is not None:
+        text += f" over {int(n) - len(names)} of {int(n)} measurements"
+    extra = []
+    if _num(cal.get("rms_after_mm")) is not None:
+        extra.append(f"all measurements {_fmt(cal['rms_after_mm'], 4)} mm")
+    if _num(cal.get("rms_before_mm")) is not None:
+        extra.append(f"nominal model {_fmt(cal['rms_before_mm'], 4)} mm")
+    if _num(cal.get("reduced_chi2")) is not None:
+        extra.append(f"reduced χ² {_fmt(cal['reduced_chi2'], 3)}")
+    if extra:
+        text += " (" + "; ".join(extra) + ")"
+    text += "."
+    if names:
+        text += (
+            f' <span class="outlier">{len(names)} outlier(s) left out: '
+            f"{_e(', '.join(names))}</span>."
+        )
+    return f'<p class="headline">{text}</p>'
+
+
+def _download(cal: Mapping[str, Any]) -> str:
+    """The calibrated model as a JSON download (a data URI: works on a saved page too)."""
+    robot = cal.get("robot")
+    if not isinstance(robot, Mapping) or not robot:
+        return ""
+    data = base64.b64encode(json.dumps(robot, indent=2).encode("utf-8")).decode("ascii")
+    stem = str(cal.get("robot_id") or f"calibrated-{cal.get('id', 'robot')}")
+    where = (
+        f" It is stored as robot <code>{_e(cal['robot_id'])}</code>."
+        if cal.get("robot_id")
+        else " It is not stored as a robot (see the warnings)."
+    )
+    return (
+        f'<p><a class="download" download="{_e(stem)}.json" '
+        f'href="data:application/json;base64,{data}">Download the calibrated model '
+        f"({_e(robot.get('name', 'robot'))}, Robot JSON)</a>.{where}</p>"
+    )
+
+
+def _axes_section(cal: Mapping[str, Any]) -> str:
+    """RMS of the signed residuals along base x, y, z: inliers and all measurements."""
+    res = cal.get("residuals")
+    if not isinstance(res, list) or not res:
+        return ""
+    rows = [r for r in res if isinstance(r, Mapping) and isinstance(r.get("after_xyz_mm"), list)]
+    if not rows:
+        return ""
+    xyz = np.array(
+        [[_num(v) if _num(v) is not None else np.nan for v in r["after_xyz_mm"][:3]] for r in rows]
+    )
+    inlier = np.array([not r.get("outlier") for r in rows])
+    table = []
+    for axis, name in enumerate("xyz"):
+        col = xyz[:, axis]
+        seen = np.isfinite(col)
+        if not seen.any():
+            continue
+        good = seen & inlier
+
+        def rms(v: np.ndarray) -> float:
+            return float(np.sqrt(np.mean(v**2))) if v.size else math.nan
+
+        table.append(
+            [
+                name,
+                str(int(seen.sum())),
+                _fmt(rms(col[good]), 4),
+                _fmt(rms(col[seen]), 4),
+                _fmt(float(np.mean(col[good])) if good.any() else math.nan, 3),
+                _fmt(float(np.max(np.abs(col[seen]))), 4),
+            ]
+        )
+    if not table:
+        return ""
+    return (
+        "<h2>Residuals by axis (calibrated − measured, base frame)</h2>"
+        + _table(
+            [
+                "axis",
+                "measured",
+                "RMS inliers (mm)",
+                "RMS all (mm)",
+                "mean inliers (mm)",
+                "max |·| (mm)",
+            ],
+            table,
+        )  # fmt: skip
+    )
+
+
 def _kpis(cal: Mapping[str, Any]) -> str:
     items = []
 
@@ -173,13 +292,15 @@ def _kpis(cal: Mapping[str, Any]) -> str:
         if v is not None:
             items.append(f"<div>{_e(label)}<b>{_fmt(v, 4)}{_e(unit)}</b></div>")
 
+    add("RMS after, inliers", "rms_after_inliers_mm")
+    add("RMS after, all", "rms_after_mm")
     add("RMS before", "rms_before_mm")
-    add("RMS after", "rms_after_mm")
     add("max before", "max_before_mm")
     add("max after", "max_after_mm")
     add("predicted RMS (Cramér–Rao)", "predicted_rms_mm")
     add("validation RMS after", "validation_rms_mm")
     add("validation RMS before", "validation_rms_before_mm")
+    add("reduced χ²", "reduced_chi2", "")
     if "converged" in cal and cal["converged"] is not None:
         cls, word = ("ok", "yes") if cal["converged"] else ("bad", "no")
         items.append(f'<div>converged<b class="{cls}">{word}</b></div>')
@@ -210,10 +331,9 @@ def _estimates_section(cal: Mapping[str, Any]) -> str:
             std.append(math.nan if sd is None else sd)
             angular.append(_is_angle(name))
     out = ["<h2>Estimated parameters</h2>"]
+    # The whole table in the page (no inner scroll box), so that it prints whole.
     out.append(
-        '<div class="scroll">'
-        + _table(["parameter", "unit", "nominal", "estimate", "error", "std", "|error|/std"], rows)
-        + "</div>"
+        _table(["parameter", "unit", "nominal", "estimate", "error", "std", "|error|/std"], rows)
     )
     if names:
         from app import plots
@@ -258,20 +378,32 @@ def _residuals_section(cal: Mapping[str, Any]) -> str:
         "<p>|model − measured| of each measurement's position part, with the nominal model "
         "(before) and the calibrated one (after), mm.</p>"
     )
-    out.append(
-        _figure_img(plots.figure_calibration_residuals(before, after), "residuals before and after")
-    )
     res = cal.get("residuals")
+    entries = [r if isinstance(r, Mapping) else {} for r in res] if isinstance(res, list) else []
+    entries += [{}] * (len(ids) - len(entries))
+    flagged = np.array([bool(r.get("outlier")) for r in entries[: len(ids)]], dtype=bool)
+    labels = [
+        ident + (f" (line {r['line']})" if r.get("line") is not None else "")
+        for ident, r in zip(ids, entries, strict=False)
+    ]
+    figure = plots.figure_calibration_residuals(before, after, flagged, labels)
+    alt = "residuals before and after"
+    if flagged.any():
+        alt += "; outliers marked: " + ", ".join(np.array(labels)[flagged])
+    out.append(_figure_img(figure, alt))
     rows = []
     for i, ident in enumerate(ids):
-        kind, outlier = "", ""
-        if isinstance(res, list) and i < len(res) and isinstance(res[i], Mapping):
-            kind = _e(res[i].get("measure", ""))
-            outlier = "yes" if res[i].get("outlier") else ""
-        rows.append([_e(ident), kind, _fmt(before[i]), _fmt(after[i]), outlier])
+        r = entries[i]
+        line = "" if r.get("line") is None else _e(r["line"])
+        outlier = '<span class="outlier">outlier</span>' if flagged[i] else ""
+        rows.append(
+            [_e(ident), line, _e(r.get("measure", "")), _fmt(before[i]), _fmt(after[i]), outlier]
+        )
     out.append(
         "<details><summary>table</summary>"
-        + _table(["id", "measure", "before (mm)", "after (mm)", "outlier"], rows, name_cols=2)
+        + _table(
+            ["id", "line", "measure", "before (mm)", "after (mm)", "outlier"], rows, name_cols=3
+        )
         + "</details>"
     )
     return "".join(out)
@@ -334,15 +466,23 @@ def render_calibration_report(calibration: Mapping[str, Any]) -> str:
     """
     cal = calibration if isinstance(calibration, Mapping) else {}
     robot = cal.get("robot") if isinstance(cal.get("robot"), Mapping) else {}
+    nominal = cal.get("nominal") if isinstance(cal.get("nominal"), Mapping) else {}
     name = robot.get("name") or "robot"
-    title = f"Calibration {cal.get('id', '')} — {name}".strip()
+    # Named by the calibrated robot (its stored id when it has one), not by the nominal.
+    shown = f"{name} ({cal['robot_id']})" if cal.get("robot_id") else name
+    title = f"Calibration {cal.get('id', '')} — {shown}".strip()
     sub = []
     if cal.get("created_at"):
         sub.append(f"stored {_e(cal['created_at'])}")
     if robot.get("convention"):
         sub.append(f"convention {_e(robot['convention'])}")
     if cal.get("robot_id"):
-        sub.append(f"calibrated model id {_e(cal['robot_id'])}")
+        sub.append(f"calibrated robot {_e(cal['robot_id'])}")
+    if nominal.get("name") or cal.get("nominal_robot_id"):
+        words = [_e(nominal["name"])] if nominal.get("name") else []
+        if cal.get("nominal_robot_id"):
+            words.append(f"({_e(cal['nominal_robot_id'])})")
+        sub.append("from the nominal " + " ".join(words))
     if cal.get("robust"):
         sub.append(f"loss {_e(cal['robust'])}")
     if cal.get("status"):
@@ -354,20 +494,18 @@ def render_calibration_report(calibration: Mapping[str, Any]) -> str:
         f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{_e(title)}</h1>",
         f'<p class="sub">{" · ".join(sub)}</p>' if sub else "",
+        _headline(cal),
         _kpis(cal),
+        _download(cal),
     ]
     if cal.get("message"):
         parts.append(f"<p>{_e(cal['message'])}</p>")
     warnings = [w for w in cal.get("warnings") or [] if w]
     if warnings:
         parts.append('<ul class="warn">' + "".join(f"<li>{_e(w)}</li>" for w in warnings) + "</ul>")
-    outliers = cal.get("outliers") or []
-    if outliers:
-        parts.append(
-            f"<p>Outliers flagged ({len(outliers)}): {_e(', '.join(map(str, outliers)))}.</p>"
-        )
     parts += [
         _residuals_section(cal),
+        _axes_section(cal),
         _estimates_section(cal),
         _indices_section(cal),
         _unidentifiable_section(cal),

@@ -14,6 +14,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from core.measurement_set import MeasurementSet
+from core.robot import RobotModel
+
 #: Residuals above 2 σ on average (χ²/dof = 4) are not noise.
 MISFIT_REDUCED_CHI2 = 4.0
 #: More flagged measurements than this are a misfit, not blunders.
@@ -53,3 +58,19 @@ def misfit_warning(reasons: list[str]) -> str:
         f"the calibrated model does not fit the measurements: {'; '.join(reasons)}. Check "
         + "; ".join(f"({i}) {c}" for i, c in enumerate(LIKELY_CAUSES, start=1))
     )
+
+
+def position_residuals_mm(model: RobotModel, measurements: MeasurementSet) -> np.ndarray:
+    """Signed position residuals ``model − measured`` per base axis x, y, z, array (N, 3) mm;
+    NaN where a measurement does not measure that axis (an x reading has no y or z)."""
+    from core.simulation import exact_values
+
+    predicted = exact_values(model, measurements.q_deg, measurements.kinds)
+    out = np.full((measurements.n_measurements, 3), np.nan)
+    kinds = measurements.kinds
+    full = (kinds == "position") | (kinds == "pose")
+    out[full] = predicted[full, :3] - measurements.values[full, :3]
+    for axis, kind in enumerate("xyz"):
+        one = kinds == kind
+        out[one, axis] = predicted[one, 0] - measurements.values[one, 0]
+    return out

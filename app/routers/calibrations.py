@@ -31,7 +31,7 @@ from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import Noise, RobotRef, StoredList
-from core.diagnosis import misfit_reasons, misfit_warning
+from core.diagnosis import misfit_reasons, misfit_warning, position_residuals_mm
 from core.estimation import calibrate
 from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
@@ -58,6 +58,7 @@ class Job:
     max_iterations: int
     name: str | None
     warnings: tuple[str, ...] = ()
+    lines: tuple[int, ...] | None = None
 
 
 def measurement_set(
@@ -107,11 +108,11 @@ def _opt(value: float | None) -> float | None:
 def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> dict[str, Any]:
     """The response body (without id, created_at, robot_id) of a core ``CalibrationResult``."""
     robot = result.model.to_dict()
-    if job.name is not None:
-        robot["name"] = job.name
+    robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
     kinds = [str(k) for k in job.measurements.kinds]
     outliers = {int(i) for i in result.outliers}
     before, after = floats(result.residuals_before), floats(result.residuals_after)
+    xyz = floats(position_residuals_mm(result.model, job.measurements))
     o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
     return {
         "robot": robot,
@@ -141,6 +142,8 @@ def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> 
                 "orientation_before_deg": o_before[i],
                 "orientation_after_deg": o_after[i],
                 "outlier": i in outliers,
+                "after_xyz_mm": xyz[i],
+                "line": None if job.lines is None else job.lines[i],
             }
             for i in range(len(job.ids))
         ],
@@ -340,6 +343,7 @@ async def create_calibration_csv(
         max_iterations=max_iterations,
         name=None,
         warnings=tuple(unit_warnings),
+        lines=table.lines,
     )
     request = {
         "robot_id": robot_id,

@@ -120,6 +120,12 @@ class Residual(BaseModel):
         None, description="The same with the calibrated model, degrees ('pose')."
     )
     outlier: bool = Field(False, description="Flagged as an outlier by the robust loss.")
+    after_xyz_mm: list[float | None] | None = Field(
+        None,
+        description="Signed calibrated-model − measured residual along base x, y, z, mm (null"
+        " for an axis the measurement does not measure).",
+    )
+    line: int | None = Field(None, description="Its line in the uploaded CSV file (uploads).")
 
 
 class CalibrationResponse(BaseModel):

@@ -128,3 +128,17 @@ def test_no_pyplot_state():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_residual_bins_fit_the_inliers():
+    """One 2 mm outlier must not squeeze 0.02 mm residuals into one bin: the histogram is of
+    the inliers, with bins over their range."""
+    from app.plots import MAX_BINS, residual_bins
+
+    inliers = np.abs(np.random.default_rng(0).normal(0, 0.02, 60))
+    edges = residual_bins(inliers)
+    assert edges[0] == inliers.min() and edges[-1] == inliers.max()
+    counts, _ = np.histogram(inliers, edges)
+    assert 5 <= len(counts) <= MAX_BINS and counts.max() < 0.5 * len(inliers)
+    assert len(residual_bins(np.abs(np.random.default_rng(1).normal(0, 1, 10**5)))) - 1 == MAX_BINS
+    assert len(residual_bins(np.array([0.3, 0.3]))) == 2 and len(residual_bins(np.array([]))) == 2
