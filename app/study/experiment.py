@@ -30,6 +30,10 @@ from core.measurements import Noise
 from core.observability import observability_indices, predicted_rms_mm
 from core.robot import RobotModel
 
+#: The seed's experiment is least squares under Gaussian noise (the linearized fast path is
+#: its Gauss–Newton step), not the service's robust default.
+LOSS = "none"
+
 #: Largest batch of (campaign, subset) fits sent to a worker process at once.
 MAX_TASKS_PER_BATCH = 60
 #: Batches per worker process at least (smaller batches keep the progress bar moving).
@@ -63,7 +67,11 @@ def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
         meas = MeasurementSet(q_deg=q[subset], kinds=kinds[subset], values=values[subset])
         try:
             result = calibrate(
-                _WORKER["starts"][campaign], meas, parameters=_WORKER["parameters"], noise=noise
+                _WORKER["starts"][campaign],
+                meas,
+                parameters=_WORKER["parameters"],
+                noise=noise,
+                robust=LOSS,
             )
         except EstimationError:  # a subset that cannot identify the parameters: no figure
             out.append(math.nan)
@@ -123,7 +131,7 @@ class _Experiment:
             for s in campaign_seeds
         ]
         self.fits = [
-            calibrate(nominal, m, parameters=self.parameters, noise=self.noise)
+            calibrate(nominal, m, parameters=self.parameters, noise=self.noise, robust=LOSS)
             for m in self.measured
         ]
         for i, fit in enumerate(self.fits):
@@ -184,7 +192,11 @@ class _Experiment:
             if self.config.estimator == "calibrate":
                 meas = self.measured[r].subset(subset)
                 model = calibrate(
-                    self.fits[r].model, meas, parameters=self.parameters, noise=self.noise
+                    self.fits[r].model,
+                    meas,
+                    parameters=self.parameters,
+                    noise=self.noise,
+                    robust=LOSS,
                 ).model
             else:
                 model = calibrate_subsets(self.lins[r], [subset]).model(0)

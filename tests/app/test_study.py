@@ -74,13 +74,15 @@ def test_gauss_newton_step_matches_calibrate(setting):
     q, kinds = pool.q_deg, pool.kinds
     tcp_real = tcp_positions(REAL, q)
     meas = simulate_measurements(REAL, q, kinds, noise=NOISE, seed=5)
-    fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE)
+    fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE, robust="none")
     lin = linearize(fit.model, meas, names, NOISE)
     rng = np.random.default_rng(2)
     exact, fast = [], []
     for size in (60, 90, 120):
         for subset in _random_subsets(pool.n_poses, size, 4, rng):
-            ref = calibrate(NOMINAL, meas.subset(subset), parameters=names, noise=NOISE)
+            ref = calibrate(
+                NOMINAL, meas.subset(subset), parameters=names, noise=NOISE, robust="none"
+            )
             exact.append(tcp_rms_mm(ref.model, q, tcp_real))
             fast.append(tcp_rms_mm(gauss_newton_subset(lin, subset), q, tcp_real))
     exact, fast = np.array(exact), np.array(fast)
@@ -109,7 +111,7 @@ def test_predicted_rms_matches_monte_carlo(setting):
     sq = []
     for k in range(30):
         meas = simulate_measurements(REAL, q, kinds, noise=NOISE, seed=1000 + k)
-        fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE)
+        fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE, robust="none")
         lin = linearize(fit.model, meas, names, NOISE)
         sq.append(tcp_rms_mm(gauss_newton_subset(lin, subset), q, tcp_real) ** 2)
     assert np.sqrt(np.mean(sq)) == pytest.approx(predicted, rel=0.2)

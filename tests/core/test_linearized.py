@@ -87,14 +87,14 @@ def test_steps_match_calibrate_subset_by_subset(pool):
     TCP error, and within a tenth of a standard error in every parameter."""
     q, names = pool
     meas = simulate_measurements(REAL, q, JIG, noise=NOISE, seed=5)
-    fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE)
+    fit = calibrate(NOMINAL, meas, parameters=names, noise=NOISE, robust="none")
     lin = linearize(fit.model, meas, names, NOISE)
     subsets = list(_subsets(60, 3, 2)) + list(_subsets(120, 3, 3))  # sizes may differ
     steps = calibrate_subsets(lin, subsets + [np.arange(POOL_SIZE)])
     assert steps.status == "converged" and steps.iterations == 1 and not steps.warnings
     assert steps.theta.shape == (len(subsets) + 1, len(names))
     for k, subset in enumerate(subsets):
-        ref = calibrate(NOMINAL, meas.subset(subset), parameters=names, noise=NOISE)
+        ref = calibrate(NOMINAL, meas.subset(subset), parameters=names, noise=NOISE, robust="none")
         fast = steps.model(k)
         assert _tcp_rms(fast, q) == pytest.approx(_tcp_rms(ref.model, q), rel=0.03)
         std = np.sqrt(np.diag(ref.covariance))
