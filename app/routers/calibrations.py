@@ -17,9 +17,6 @@ from app.convert import (
     check_count,
     check_joint_counts,
     core_noise,
-    dependencies_out,
-    finite_or_none,
-    floats,
     parameter_names,
     unique_ids,
 )
@@ -30,9 +27,11 @@ from app.limits import checked_poses
 from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
-from app.schemas.common import Noise, RobotRef, StoredList
+from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
+from app.schemas.observability import ObservabilityResponse
 from core.diagnosis import misfit_reasons, misfit_warning, position_residuals_mm
-from core.estimation import calibrate
+from core.errors import InputError as CoreInputError
+from core.estimation import CalibrationResult, calibrate
 from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
@@ -76,7 +75,7 @@ def measurement_set(
     return ms, ids, warnings
 
 
-def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
+def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
     """Calibrate, then the observability of the measured set for the estimated parameters."""
     result = calibrate(
         job.nominal,
@@ -96,120 +95,62 @@ def _compute(job: Job) -> tuple[Any, dict[str, Any] | None, str | None]:
             list(result.parameters),
             job.noise,
         )
-    except ValueError as exc:  # stated in the result, never hidden
+    except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
     return result, analysis, note
 
 
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
-def calibration_body(job: Job, result: Any, analysis: dict[str, Any] | None) -> dict[str, Any]:
-    """The response body (without id, created_at, robot_id) of a core ``CalibrationResult``."""
-    robot = result.model.to_dict()
-    robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
-    kinds = [str(k) for k in job.measurements.kinds]
-    outliers = {int(i) for i in result.outliers}
-    before, after = floats(result.residuals_before), floats(result.residuals_after)
-    xyz = floats(position_residuals_mm(result.model, job.measurements))
-    o_before, o_after = floats(result.orientation_before_deg), floats(result.orientation_after_deg)
-    return {
-        "robot": robot,
-        "nominal": job.nominal.to_dict(),
-        "nominal_robot_id": job.nominal_robot_id,
-        "estimates": [
-            {
-                "name": e.name,
-                "nominal": float(e.nominal),
-                "estimate": float(e.estimate),
-                "std": finite_or_none(e.std),
-            }
-            for e in result.estimates
-        ],
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "dependencies": dependencies_out(result.dependencies),
-        "correlation": floats(result.correlation),
-        "indices": None if analysis is None else analysis["indices"],
-        "predicted_rms_mm": None if analysis is None else analysis["predicted_rms_mm"],
-        "residuals": [
-            {
-                "id": job.ids[i],
-                "measure": kinds[i],
-                "before_mm": before[i],
-                "after_mm": after[i],
-                "orientation_before_deg": o_before[i],
-                "orientation_after_deg": o_after[i],
-                "outlier": i in outliers,
-                "after_xyz_mm": xyz[i],
-                "line": None if job.lines is None else job.lines[i],
-            }
-            for i in range(len(job.ids))
-        ],
-        "rms_before_mm": float(result.rms_before_mm),
-        "rms_after_mm": float(result.rms_after_mm),
-        "max_before_mm": float(result.max_before_mm),
-        "max_after_mm": float(result.max_after_mm),
-        "rms_after_inliers_mm": _opt(result.rms_after_inliers_mm),
-        "validation_rms_mm": _opt(result.validation_rms_mm),
-        "validation_rms_before_mm": _opt(result.validation_rms_before_mm),
-        "outliers": [job.ids[i] for i in sorted(outliers)],
-        "n_measurements": len(job.ids),
-        "robust": job.robust,
-        "sigma_scale": _opt(result.sigma_scale),
-        "reduced_chi2": _opt(result.reduced_chi2),
-        "iterations": int(result.iterations),
-        "converged": bool(result.converged),
-        "status": str(result.status),
-        "message": str(result.message),
-        "elapsed_s": float(result.elapsed_s),
-        "warnings": [str(w) for w in result.warnings],
-    }
-
-
 async def run_job(
     job: Job, request: dict[str, Any], store: Store, runner: EngineRunner
-) -> dict[str, Any]:
-    """Calibrate, store the calibrated robot and the result (committed), return the body."""
+) -> CalibrationResponse:
+    """Calibrate, store the calibrated robot and the result (committed), return the response."""
     with at():
         result, analysis, note = await runner.run("calibration", _compute, job)
-    body = calibration_body(job, result, analysis)
-    body["warnings"] = list(job.warnings) + body["warnings"]
-    if note is not None:
-        body["warnings"].append(note)
+    robot = result.model.to_dict()
+    robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
     calibration_id = new_id()
+    notes = [*job.warnings, *(() if note is None else (note,))]
     reasons = misfit_reasons(
         result.reduced_chi2, job.noise is not None, len(result.outliers), len(job.ids)
     )
     if reasons:
-        body["warnings"].append(misfit_warning(reasons))
+        notes.append(misfit_warning(reasons))
     robot_id: str | None = f"cal-{calibration_id}"
     if result.converged and not reasons:
-        await in_thread(store.put_robot, body["robot"], robot_id, "calibration")
+        await in_thread(store.put_robot, robot, robot_id, "calibration")
     else:
         robot_id = None  # a model that did not converge or does not fit is not for use
         why = "did not converge" if not result.converged else "does not fit the measurements"
-        body["warnings"].append(
+        notes.append(
             f"the calibrated model {why}: it is not stored as a robot (no robot_id); fix the"
             " set-up and calibrate again"
         )
-    out = {
-        "id": calibration_id,
-        "created_at": datetime.now(UTC).isoformat(),
-        "robot_id": robot_id,
-        **body,
-    }
-    out = finite_json(out)
-    await in_thread(store.put_result, "calibration", calibration_id, request, out)
-    return out
+    response = CalibrationResponse.from_result(
+        result,
+        id=calibration_id,
+        created_at=datetime.now(UTC).isoformat(),
+        robot=robot,
+        robot_id=robot_id,
+        nominal=job.nominal,
+        nominal_robot_id=job.nominal_robot_id,
+        ids=job.ids,
+        kinds=[str(k) for k in job.measurements.kinds],
+        robust=job.robust,
+        analysis=analysis,
+        notes=notes,
+        residual_xyz_mm=position_residuals_mm(result.model, job.measurements),
+        lines=job.lines,
+    )
+    stored = finite_json(response.model_dump(mode="json"))
+    await in_thread(store.put_result, "calibration", calibration_id, request, stored)
+    return response
 
 
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
 @offloaded_body
 async def create_calibration(
     body: CalibrationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """Estimate the parameters from measurements; the result and the calibrated robot are
     stored (committed) before the response returns."""
     check_count(
@@ -282,7 +223,15 @@ async def create_calibration_csv(
             " without it the ids are the row indices '0', '1', ..."
         ),
     ],
-    robot_id: Annotated[str, Form(max_length=64, description="Id of the stored nominal robot.")],
+    robot_id: Annotated[
+        str,
+        Form(
+            min_length=1,
+            max_length=64,
+            pattern=IDENTIFIER_PATTERN,
+            description="Id of the stored nominal robot.",
+        ),
+    ],
     parameters: Annotated[
         str | None,
         Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
@@ -300,7 +249,7 @@ async def create_calibration_csv(
     allow_outside_limits: Annotated[
         bool, Form(description="Accept rows outside the joint limits (default: 422).")
     ] = False,
-) -> dict[str, Any]:
+) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     await refuse_unknown_form_fields(request)
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)

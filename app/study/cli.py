@@ -14,6 +14,7 @@ from app.study.experiment import run_study
 from app.study.outputs import write_outputs
 from core.errors import InputError
 from core.robot import RobotModel, example_names, load_example
+from core.selection import SelectionError
 
 #: ``--help``'s first line.
 DESCRIPTION = "The seed's study, reproduced: O1 against the error left after calibration."
@@ -165,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     name = args.robot if args.robot in example_names() else nominal.name
     try:
         result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
-    except ValueError as exc:  # the engine's input errors (e.g. M below the parameter count)
+    except (InputError, SelectionError) as exc:  # bad input found by the engine (M too small)
         print(f"observa study: {exc}", file=sys.stderr)
         return 2
     paths = write_outputs(result, args.out)
