@@ -72,10 +72,10 @@ def check_within_limits(
 
 def robot_looks_like_radians(model: RobotModel) -> bool:
     """Every joint has both limits given and within ±π (e.g. ±2.97): radians, not degrees."""
-    given = [(j.min, j.max) for j in model.joints]
-    if any(lo is None or hi is None for lo, hi in given):
+    bounds = [b for j in model.joints for b in (j.min, j.max)]
+    if any(b is None for b in bounds):
         return False
-    return all(max(abs(lo), abs(hi)) <= math.pi + RADIAN_MARGIN for lo, hi in given)
+    return all(abs(float(b)) <= math.pi + RADIAN_MARGIN for b in bounds if b is not None)
 
 
 def readings_look_like_radians(q_deg: np.ndarray) -> bool:

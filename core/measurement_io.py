@@ -218,7 +218,7 @@ def _parse(text: str, require_values: bool) -> MeasurementTable:
         cells = [c.strip() for c in cells] + [""] * (len(header) - len(cells))
         ident = str(r) if id_col is None else cells[id_col]
         if ident == "":
-            raise MeasurementFileError("missing id", line, names[id_col])
+            raise MeasurementFileError("missing id", line, "id")
         if ident in seen:
             raise MeasurementFileError(
                 f"id {ident!r} appears twice (first on line {seen[ident]})", line, "id"
@@ -321,7 +321,7 @@ def format_plan_csv(ids: Sequence[str], q_deg: np.ndarray, kinds: str | Sequence
     q = np.asarray(q_deg, dtype=float)
     if q.ndim != 2 or q.shape[0] == 0 or not np.all(np.isfinite(q)):
         raise MeasurementFileError(f"q: expected finite angles, shape (N, n), got {q.shape}")
-    names = _check_ids(ids, q.shape[0])
+    names = _check_ids(ids, q.shape[0]) or []
     kind_arr = check_kinds(kinds, q.shape[0])
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")

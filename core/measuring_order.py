@@ -16,12 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.errors import InputError
-from core.vocabulary import Outcome
+from core.vocabulary import Outcome, Status
 
 #: Arc costs are integers for the solver: hundredths of a degree.
 COST_PER_DEG = 100
-#: Above this many poses the order is the cheapest-arc path only (the local search's time grows
-#: fast: ~0.2 s at 60 poses, ~3 s at 200 on one core; a cell measures tens of poses).
+#: Above this many poses the order is the cheapest-arc path only: the local search's time grows
+#: fast with N (bench/measuring_order.py), and a cell measures tens of poses.
 MAX_LOCAL_SEARCH_POSES = 80
 
 
@@ -76,16 +76,17 @@ def measuring_order(q_deg: np.ndarray, start_deg: np.ndarray | None = None) -> M
     if n > MAX_LOCAL_SEARCH_POSES:
         params.solution_limit = 1  # the cheapest-arc path only
     solution = routing.SolveWithParameters(params)
+    status: Status
     if solution is None:  # cannot happen for a complete graph; kept as a stated result
         order = np.arange(n)
         status, message = "failed", "the routing solver found no path; the given order is kept"
     else:
-        order, index = [], routing.Start(0)
-        index = solution.Value(routing.NextVar(index))
+        visits: list[int] = []
+        index = solution.Value(routing.NextVar(routing.Start(0)))
         while not routing.IsEnd(index):
-            order.append(manager.IndexToNode(index) - 1)
+            visits.append(manager.IndexToNode(index) - 1)
             index = solution.Value(routing.NextVar(index))
-        order = np.array(order, dtype=int)
+        order = np.array(visits, dtype=int)
         status, message = "converged", "a local optimum of the joint travel"
     given = joint_travel_deg(q, start)
     travel = joint_travel_deg(q[order], start)

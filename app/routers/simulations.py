@@ -79,7 +79,7 @@ async def _poses(body: SimulationRequest, store: Any) -> list[Pose]:
 @offloaded_body
 async def create_simulation(
     body: SimulationRequest, store: StoreDep, runner: RunnerDep, settings: SettingsDep
-) -> Any:
+) -> SimulationResponse | Response:
     """Measurements the 'real' robot gives at the poses, with noise and optional gross errors
     (core.simulation): JSON for POST /v1/calibrations, or the plan CSV filled in."""
     nominal = await resolve_robot(body, store)
@@ -113,17 +113,6 @@ async def create_simulation(
             media_type="text/csv",
             headers={"Content-Disposition": 'attachment; filename="measured.csv"'},
         )
-    return {
-        "measurements": [
-            {
-                "id": ids[i],
-                "q": ms.q_deg[i].tolist(),
-                "measure": str(ms.kinds[i]),
-                "value": (v[0] if len(v := ms.value_list(i)) == 1 else v),
-            }
-            for i in range(ms.n_measurements)
-        ],  # fmt: skip
-        "real": real.to_dict(),
-        "gross": [ids[i] for i in np.flatnonzero(gross_mask)],
-        "noise": None if body.noise is None else body.noise.model_dump(),
-    }
+    return SimulationResponse.from_result(
+        ms, ids=ids, real=real, gross=gross_mask, noise=body.noise
+    )

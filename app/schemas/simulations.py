@@ -3,8 +3,10 @@ a robot (core.simulation)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
 from app.schemas.calibrations import Measurement
@@ -20,6 +22,8 @@ from app.schemas.common import (
     with_example,
 )
 from app.schemas.limits import AllowOutsideLimits
+from core.measurement_set import MeasurementSet
+from core.robot import RobotModel
 
 
 def _example() -> dict[str, Any]:
@@ -106,3 +110,33 @@ class SimulationResponse(BaseModel):
     real: Robot = Field(description="The 'real' robot the measurements come from (the truth).")
     gross: list[str] = Field(description="Ids of the measurements given a gross error.")
     noise: Noise | None = Field(description="The noise simulated (null: noise-free).")
+
+    @classmethod
+    def from_result(
+        cls,
+        measurements: MeasurementSet,
+        *,
+        ids: Sequence[str],
+        real: RobotModel,
+        gross: np.ndarray,
+        noise: Noise | None,
+    ) -> SimulationResponse:
+        """The response of simulated ``measurements`` (core.simulation) with their ``ids``, the
+        ``real`` robot behind them and the ``gross`` mask (N,) of blunders."""
+        items = []
+        for i in range(measurements.n_measurements):
+            value = measurements.value_list(i)
+            items.append(
+                Measurement(
+                    id=ids[i],
+                    q=measurements.q_deg[i].tolist(),
+                    measure=str(measurements.kinds[i]),
+                    value=value[0] if len(value) == 1 else value,
+                )
+            )
+        return cls(
+            measurements=items,
+            real=Robot.model_validate(real.to_dict()),
+            gross=[ids[i] for i in np.flatnonzero(gross)],
+            noise=noise,
+        )
