@@ -10,25 +10,17 @@ from fastapi import APIRouter, Path, Query
 from fastapi.responses import Response
 
 from app.body import offloaded_body
-from app.convert import (
-    check_count,
-    core_noise,
-    finite_or_none,
-    indices_out,
-    parameter_names,
-    pose_arrays,
-)
+from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
-from app.responses import finite_json
 from app.runner import in_thread
-from app.schemas.common import StoredList
+from app.schemas.common import Pose, StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
 from core.measurement_io import format_plan_csv
 from core.measuring_order import measuring_order
-from core.selection import select_poses
+from core.selection import DEFAULT_SEED, select_poses
 
 router = APIRouter(prefix="/v1/selections", tags=["selections"])
 
@@ -48,10 +40,6 @@ def required_indices(ids: list[str], required: list[str]) -> list[int]:
     return out
 
 
-def _opt(value: float | None) -> float | None:
-    return None if value is None else finite_or_none(value)
-
-
 def select_in_measuring_order(
     model: Any, q: np.ndarray, kinds: np.ndarray, count: int, **options: Any
 ) -> tuple[Any, np.ndarray]:
@@ -60,55 +48,6 @@ def select_in_measuring_order(
     result = select_poses(model, q, kinds, count, **options)
     chosen = np.asarray(result.selected, dtype=int)
     return result, chosen[measuring_order(q[chosen]).order]
-
-
-def selection_body(
-    result: Any,
-    ids: list[str],
-    count: int,
-    q: np.ndarray | None = None,
-    kinds: np.ndarray | None = None,
-    order: np.ndarray | None = None,
-) -> dict[str, Any]:
-    """The response body (without id/created_at) of a core ``SelectionResult``; with the
-    candidates' ``q``, ``kinds`` and the measuring ``order``, the selected poses themselves."""
-    selected = [int(i) for i in result.selected]
-    poses = []
-    if q is not None and kinds is not None and order is not None:
-        poses = [
-            {"id": ids[int(i)], "q": [float(v) for v in q[int(i)]], "measure": str(kinds[int(i)])}
-            for i in order
-        ]
-    bound = None
-    if result.bound is not None:
-        bound = {
-            "logdet_upper": _opt(result.bound.logdet_upper),
-            "d_efficiency": _opt(result.bound.d_efficiency),
-            "method": str(result.bound.method),
-            "status": str(getattr(result.bound, "status", "")) or None,
-            "gap": _opt(getattr(result.bound, "gap", None)),
-            "criterion_bound": _opt(getattr(result.bound, "criterion_bound", None)),
-            "criterion_efficiency": _opt(getattr(result.bound, "criterion_efficiency", None)),
-        }
-    return {
-        "selected": [ids[i] for i in selected],
-        "selected_index": selected,
-        "poses": poses,
-        "indices": indices_out(result.indices),
-        "bound": bound,
-        "logdet": finite_or_none(result.logdet),
-        "parameters": list(result.parameters),
-        "unidentifiable": list(result.unidentifiable),
-        "criterion": str(result.criterion),
-        "method": str(result.method),
-        "status": str(result.status),
-        "time_limited": bool(result.time_limited),
-        "iterations": int(result.iterations),
-        "elapsed_s": float(result.elapsed_s),
-        "count": count,
-        "n_candidates": len(ids),
-        "warnings": [str(w) for w in result.warnings],
-    }
 
 
 @router.post("", response_model=SelectionResponse, summary="Select poses")
@@ -149,17 +88,22 @@ async def create_selection(
             parameters=names,
             noise=core_noise(body.noise),
             time_limit_s=limit,
-            seed=body.seed,
+            seed=DEFAULT_SEED if body.seed is None else body.seed,
         )
-    out = {
-        "id": new_id(),
-        **selection_body(result, ids, body.count, q, kinds, order),
-        "created_at": datetime.now(UTC).isoformat(),
-    }
-    out["warnings"] = unit_warnings + out["warnings"]
+    response = SelectionResponse.from_result(
+        result,
+        ids,
+        id=new_id(),
+        created_at=datetime.now(UTC).isoformat(),
+        poses=[
+            Pose(id=ids[int(i)], q=[float(v) for v in q[int(i)]], measure=str(kinds[int(i)]))
+            for i in order
+        ],
+        notes=unit_warnings,
+    )
+    out = response.model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
-    out = finite_json(out)
-    await in_thread(store.put_result, "selection", out["id"], request, out)
+    await in_thread(store.put_result, "selection", response.id, request, out)
     return out
 
 
