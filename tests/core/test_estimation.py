@@ -58,7 +58,7 @@ def _jig_poses(seed=0):
 def jig():
     q, kinds = _jig_poses()
     ms = simulate_measurements(REAL, q, kinds, NOISE, seed=11)
-    return ms, calibrate(NOMINAL, ms, noise=NOISE)
+    return ms, calibrate(NOMINAL, ms, noise=NOISE, robust="none")  # plain LSQ: Cramér–Rao
 
 
 def test_jig_calibration_meets_cramer_rao_and_beats_nominal(jig):
