@@ -56,13 +56,14 @@ def check_within_limits(
     pose, joint = (int(v) for v in np.argwhere(outside)[0])
     n_poses = int(outside.any(axis=1).sum())
     lo, hi = limits[joint]
+    unit = " mm" if model.prismatic()[joint] else "°"
     hint = ""
     if robot_looks_like_radians(model):
         hint = " (the robot's limits look like radians; the interface takes degrees)"
     label = f"{ids[pose]!r}" + ("" if where is None else f" ({where[pose]})")
     err = OutsideLimitsError(
-        f"pose {label}: q{joint + 1} = {q[pose, joint]:g}° is outside joint {joint + 1}'s"
-        f" limits [{lo:g}, {hi:g}]°{hint}; {n_poses} pose(s) in all are outside. Set"
+        f"pose {label}: q{joint + 1} = {q[pose, joint]:g}{unit} is outside joint {joint + 1}'s"
+        f" limits [{lo:g}, {hi:g}]{unit}{hint}; {n_poses} pose(s) in all are outside. Set"
         " 'allow_outside_limits': true to use them anyway",
         field=f"{field}[{pose}].q[{joint}]",
     )
@@ -71,18 +72,27 @@ def check_within_limits(
 
 
 def robot_looks_like_radians(model: RobotModel) -> bool:
-    """Every joint has both limits given and within ±π (e.g. ±2.97): radians, not degrees."""
-    bounds = [b for j in model.joints for b in (j.min, j.max)]
+    """Every revolute joint has both limits given and within ±π (e.g. ±2.97): radians, not
+    degrees (prismatic joints, in mm, are not looked at)."""
+    revolute = [j for j in model.joints if not j.prismatic]
+    if not revolute:
+        return False
+    bounds = [b for j in revolute for b in (j.min, j.max)]
     if any(b is None for b in bounds):
         return False
     return all(abs(float(b)) <= math.pi + RADIAN_MARGIN for b in bounds if b is not None)
 
 
-def readings_look_like_radians(q_deg: np.ndarray) -> bool:
-    """Many readings, all within ±π degrees, yet not all zero: radians given as degrees."""
+def readings_look_like_radians(q_deg: np.ndarray, prismatic: np.ndarray | None = None) -> bool:
+    """Many readings, all within ±π degrees, yet not all zero: radians given as degrees
+    (``prismatic``: mask (n,) of joint columns in mm, left out)."""
     q = np.asarray(q_deg, dtype=float)
     if q.ndim != 2 or q.shape[0] < MIN_POSES_FOR_RADIAN_CHECK:
         return False
+    if prismatic is not None:
+        q = q[:, ~np.asarray(prismatic, dtype=bool)]
+        if q.size == 0:
+            return False
     spread = np.abs(q).max()
     return bool(0 < spread <= math.pi + RADIAN_MARGIN)
 
@@ -96,9 +106,10 @@ def radian_warnings(model: RobotModel, q_deg: np.ndarray | None = None) -> list[
             f"the robot's joint limits all lie within ±π (e.g. [{limits[0, 0]:g}, "
             f"{limits[0, 1]:g}]): they look like radians, but limits are in degrees"
         )
-    if q_deg is not None and readings_look_like_radians(q_deg):
+    if q_deg is not None and readings_look_like_radians(q_deg, model.prismatic()):
+        angles = np.asarray(q_deg, dtype=float)[:, ~model.prismatic()]
         out.append(
-            f"every joint reading lies within ±{math.pi:.4g} ({np.abs(q_deg).max():.3g} at most):"
+            f"every joint angle lies within ±{math.pi:.4g} ({np.abs(angles).max():.3g} at most):"
             " they look like radians, but joint readings are in degrees"
         )
     return out

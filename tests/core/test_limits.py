@@ -39,7 +39,8 @@ def test_first_violation_is_named_with_its_field():
         check_within_limits(SEED, q, ["a", "b", "c", "d"], "candidates", ["l1", "l2", "l3", "l4"])
     e = err.value
     assert (e.pose, e.joint, e.field) == (2, 1, "candidates[2].q[1]")
-    assert "pose 'c' (l3): q2 = 170°" in e.message and "2 pose(s)" in e.message
+    assert "pose 'c' (l3): q2 = 170° is outside joint 2's limits [-120, 120]°" in e.message
+    assert "2 pose(s)" in e.message
     check_within_limits(SEED, np.zeros((3, 6)), ["a", "b", "c"])  # inside: no error
 
 
@@ -57,3 +58,10 @@ def test_radian_patterns():
     assert not robot_looks_like_radians(no_limits)
     assert len(radian_warnings(rad, np.radians(degrees))) == 2
     assert radian_warnings(SEED, degrees) == []
+    # Prismatic joints (mm) are not angles: a track within ±π mm is not "radians".
+    track = replace(
+        rad, joints=(replace(rad.joints[0], type="prismatic", min=-3.0, max=3.0), *rad.joints[1:])
+    )
+    readings = np.radians(degrees)
+    assert readings_look_like_radians(readings, track.prismatic())
+    assert not readings_look_like_radians(readings[:, :1], np.array([True]))
