@@ -29,6 +29,7 @@ from app.routers import (
     compensation,
     fk,
     health,
+    iso9283,
     observability,
     robots,
     selections,
@@ -89,6 +90,7 @@ _RESOURCES = (
     simulations,
     calibrations,
     compensation,
+    iso9283,
 )
 
 

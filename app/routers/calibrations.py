@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Path, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse
 
@@ -31,11 +32,13 @@ from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
 from app.schemas.observability import ObservabilityResponse
 from core.diagnosis import misfit_reasons, misfit_warning, position_residuals_mm
 from core.errors import InputError as CoreInputError
-from core.estimation import CalibrationResult, calibrate
+from core.estimation import DEFAULT_ROBUST, CalibrationResult, calibrate
 from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
+from core.model_selection import Criterion
 from core.robot import RobotModel
+from core.validation import holdout_mask
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 
@@ -58,6 +61,18 @@ class Job:
     name: str | None
     warnings: tuple[str, ...] = ()
     lines: tuple[int, ...] | None = None
+    holdout: float | None = None
+    folds: int | None = None
+    seed: int = 0
+    criterion: Criterion = "bic"
+    drop: bool = False
+
+    def fitted(self) -> np.ndarray:
+        """Indices of the measurements the core fits (all but a holdout part)."""
+        n = len(self.ids)
+        if self.holdout is None:
+            return np.arange(n)
+        return np.flatnonzero(~holdout_mask(n, self.holdout, self.seed))
 
 
 def measurement_set(
@@ -85,13 +100,19 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
         robust=job.robust,
         validation=job.validation,
         max_iterations=job.max_iterations,
+        criterion=job.criterion,
+        drop=job.drop,
+        holdout=job.holdout,
+        folds=None if job.validation is not None or job.holdout is not None else job.folds,
+        seed=job.seed,
     )
     analysis, note = None, None
+    fitted = job.measurements.subset(job.fitted())
     try:
         analysis = observability(
             result.model,
-            job.measurements.q_deg,
-            job.measurements.kinds,
+            fitted.q_deg,
+            fitted.kinds,
             list(result.parameters),
             job.noise,
         )
@@ -110,8 +131,9 @@ async def run_job(
     robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
     calibration_id = new_id()
     notes = [*job.warnings, *(() if note is None else (note,))]
+    fitted = job.fitted()  # a holdout part is not fitted
     reasons = misfit_reasons(
-        result.reduced_chi2, job.noise is not None, len(result.outliers), len(job.ids)
+        result.reduced_chi2, job.noise is not None, len(result.outliers), len(fitted)
     )
     if reasons:
         notes.append(misfit_warning(reasons))
@@ -133,13 +155,13 @@ async def run_job(
         robot_id=robot_id,
         nominal=job.nominal,
         nominal_robot_id=job.nominal_robot_id,
-        ids=job.ids,
-        kinds=[str(k) for k in job.measurements.kinds],
+        ids=[job.ids[i] for i in fitted],
+        kinds=[str(job.measurements.kinds[i]) for i in fitted],
         robust=job.robust,
         analysis=analysis,
         notes=notes,
-        residual_xyz_mm=position_residuals_mm(result.model, job.measurements),
-        lines=job.lines,
+        residual_xyz_mm=position_residuals_mm(result.model, job.measurements.subset(fitted)),
+        lines=None if job.lines is None else [job.lines[i] for i in fitted],
     )
     stored = finite_json(response.model_dump(mode="json"))
     await in_thread(store.put_result, "calibration", calibration_id, request, stored)
@@ -178,6 +200,11 @@ async def create_calibration(
         max_iterations=body.max_iterations,
         name=body.name,
         warnings=tuple(unit_warnings),
+        holdout=body.holdout,
+        folds=body.folds,
+        seed=body.seed,
+        criterion=body.criterion,
+        drop=body.drop,
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -238,7 +265,7 @@ async def create_calibration_csv(
     ] = None,
     robust: Annotated[
         Robust, Form(description="'cauchy' (default; robust), 'huber' or 'none' (plain LSQ).")
-    ] = "cauchy",
+    ] = DEFAULT_ROBUST,
     noise_position_mm: Annotated[
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
     ] = None,
@@ -249,6 +276,14 @@ async def create_calibration_csv(
     allow_outside_limits: Annotated[
         bool, Form(description="Accept rows outside the joint limits (default: 422).")
     ] = False,
+    holdout: Annotated[
+        float | None,
+        Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
+    ] = None,
+    folds: Annotated[
+        int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
+    ] = 5,
+    seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
 ) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     await refuse_unknown_form_fields(request)
@@ -293,6 +328,9 @@ async def create_calibration_csv(
         name=None,
         warnings=tuple(unit_warnings),
         lines=table.lines,
+        holdout=holdout,
+        folds=folds,
+        seed=seed,
     )
     request = {
         "robot_id": robot_id,
@@ -303,6 +341,9 @@ async def create_calibration_csv(
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
         "allow_outside_limits": allow_outside_limits,
+        "holdout": holdout,
+        "folds": folds,
+        "seed": seed,
     }
     return await run_job(job, request, store, runner)
 

@@ -72,6 +72,7 @@ def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
                 parameters=_WORKER["parameters"],
                 noise=noise,
                 robust=LOSS,
+                assess=False,  # figures only: no verdict needed per subset
             )
         except EstimationError:  # a subset that cannot identify the parameters: no figure
             out.append(math.nan)
@@ -131,7 +132,14 @@ class _Experiment:
             for s in campaign_seeds
         ]
         self.fits = [
-            calibrate(nominal, m, parameters=self.parameters, noise=self.noise, robust=LOSS)
+            calibrate(
+                nominal,
+                m,
+                parameters=self.parameters,
+                noise=self.noise,
+                robust=LOSS,
+                assess=False,
+            )
             for m in self.measured
         ]
         for i, fit in enumerate(self.fits):
@@ -197,6 +205,7 @@ class _Experiment:
                     parameters=self.parameters,
                     noise=self.noise,
                     robust=LOSS,
+                    assess=False,
                 ).model
             else:
                 model = calibrate_subsets(self.lins[r], [subset]).model(0)

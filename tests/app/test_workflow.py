@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.estimation import calibrate
+from core.estimation import DEFAULT_ROBUST, calibrate
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise
 from core.robot import load_example
@@ -53,7 +53,7 @@ def test_whole_job_through_http_and_restart(make_client) -> None:
     ms = MeasurementSet.from_lists(
         [m["q"] for m in meas], [m["measure"] for m in meas], [m["value"] for m in meas]
     )
-    direct = calibrate(nominal, ms, noise=Noise(position_mm=NOISE_MM))
+    direct = calibrate(nominal, ms, noise=Noise(position_mm=NOISE_MM), robust=DEFAULT_ROBUST)
     np.testing.assert_allclose(
         calibrated.parameter_vector(), direct.model.parameter_vector(), atol=1e-9
     )

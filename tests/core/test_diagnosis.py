@@ -31,7 +31,7 @@ def test_a_right_set_up_fits_and_wrong_ones_do_not():
     for data in (as_radians, swapped):
         reasons = _reasons(calibrate(NOMINAL, data, noise=NOISE, robust="none"), 60)
         assert reasons and "× the given noise σ" in reasons[0]
-        robust = calibrate(NOMINAL, data, noise=NOISE)
+        robust = calibrate(NOMINAL, data, noise=NOISE, robust="cauchy")
         assert _reasons(robust, 60), "a robust fit must not hide the misfit behind outliers"
 
 
