@@ -1,6 +1,6 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`),
-``observa urdf FILE`` (a URDF's serial chain as the API's Robot JSON, :mod:`core.urdf`),
-``observa --version``."""
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa simulate`` (:mod:`app.simulate`),
+``observa study`` (:mod:`app.study`), ``observa urdf FILE`` (a URDF's serial chain as the API's
+Robot JSON, :mod:`core.urdf`), ``observa --version``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,17 @@ import argparse
 from collections.abc import Sequence
 
 from app.version import __version__
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default, except where the help already says it or there
+    is none to show (None, a flag's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if action.default is None or action.default is False or "default" in text.lower():
+            return text
+        return super()._get_help_string(action)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -48,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="observa",
         description="Observability-optimal measurement poses and robot calibration.",
+        formatter_class=DefaultsHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -56,6 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="serve the HTTP API (configure with OBSERVA_* environment variables)",
         description="Serve app.main:app with uvicorn. Settings come from OBSERVA_* variables "
         "(OBSERVA_DATABASE_URL, OBSERVA_API_KEY, ...; see the README).",
+        formatter_class=DefaultsHelpFormatter,
     )
     serve.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1)")
     serve.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
@@ -65,14 +78,26 @@ def build_parser() -> argparse.ArgumentParser:
         "--log-level",
         default="info",
         choices=["critical", "error", "warning", "info", "debug", "trace"],
+        help="uvicorn's log level",
     )
     serve.set_defaults(handler=_serve)
+    from app import simulate
+
+    sim = commands.add_parser(
+        "simulate",
+        help="fill in a measuring plan with simulated measurements (try it without a robot)",
+        description=simulate.DESCRIPTION,
+        formatter_class=DefaultsHelpFormatter,
+    )
+    simulate.add_arguments(sim)
+    sim.set_defaults(handler=simulate.run)
     urdf = commands.add_parser(
         "urdf",
         help="print a URDF's serial chain as the API's Robot JSON (urdf convention)",
         description="Read FILE (a URDF) and print the robot Observa calibrates: the chain from "
         "--base-link (default: the root) to --tip-link (default: the one leaf), fixed joints "
         "folded in. POST it to /v1/robots with {'urdf': ...} to store it with its document.",
+        formatter_class=DefaultsHelpFormatter,
     )
     urdf.add_argument("file", help="the URDF file")
     urdf.add_argument("--base-link", default=None, help="first link of the chain")
@@ -95,7 +120,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "study":
         from app import study
 
-        sub = argparse.ArgumentParser(prog="observa study", description="The seed's study.")
+        sub = argparse.ArgumentParser(
+            prog="observa study",
+            description="The seed's study.",
+            formatter_class=DefaultsHelpFormatter,
+        )
         study.add_arguments(sub)
         study_args = sub.parse_args(rest)
         return int(study.run(study_args))

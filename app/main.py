@@ -33,6 +33,7 @@ from app.routers import (
     observability,
     robots,
     selections,
+    simulations,
 )
 from app.runner import EngineRunner, in_thread
 from app.schemas.common import V1_ERRORS
@@ -86,6 +87,7 @@ _RESOURCES = (
     observability,
     candidates,
     selections,
+    simulations,
     calibrations,
     compensation,
     iso9283,

@@ -43,6 +43,8 @@ from core.vocabulary import Outcome, Status
 
 #: Starting configurations tried per target when no nominal command is given.
 DEFAULT_STARTS = 8
+FULL_TURN_DEG = 360.0
+HALF_TURN_DEG = 180.0
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,9 @@ class CompensationResult(Outcome):
         position targets.
     reachable : array (T,) bool, the tolerances are met.
     within_limits : array (T,) bool, ``q_deg`` is within the joint limits.
-    correction_deg : array (T, n), ``q_deg − q_nominal`` (zeros' worth of NaN without commands).
+    correction_deg : array (T, n), ``q_deg − q_nominal`` as the smallest signed angle in
+        [−180, 180) degrees (``q_deg`` itself is the equivalent angle within the limits); NaN
+        without commands.
 
     Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations`` run (the slowest target);
     ``status`` ``"converged"`` (every target reachable and within limits) or ``"partial"``;
@@ -243,12 +247,18 @@ def _wrap_to_limits(
 ) -> np.ndarray:
     """Shift each angle by whole turns into the limits (nearest the start) when possible
     (prismatic readings, mm, are never shifted)."""
-    shifts = np.where(prismatic[:, None], 0.0, 360.0 * np.arange(-2, 3)[None, :])  # (n, 5)
+    turns = FULL_TURN_DEG * np.arange(-2, 3)[None, :]
+    shifts = np.where(prismatic[:, None], 0.0, turns)  # (n, 5)
     cand = q[..., None] + shifts  # (T, n, 5)
     inside = (cand >= limits[None, :, 0, None]) & (cand <= limits[None, :, 1, None])
     dist = np.abs(cand - start[..., None]) + np.where(inside, 0.0, 1e6)
     best = np.argmin(dist, axis=-1)
     return np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
+
+
+def _signed_angle_deg(delta: np.ndarray) -> np.ndarray:
+    """Angle differences (degrees) as the smallest signed angle, in [−180, 180)."""
+    return (delta + HALF_TURN_DEG) % FULL_TURN_DEG - HALF_TURN_DEG
 
 
 def compensate(
@@ -440,7 +450,13 @@ def _compensate(
             f"{n_out} solution(s) outside the joint limits: {np.flatnonzero(~within)[:20].tolist()}"
         )
     status: Status = "converged" if n_unreach == 0 and n_out == 0 else "partial"
-    correction = q - q_cmd if q_cmd is not None else np.full_like(q, np.nan)
+    # The smallest signed angle: q was shifted by whole turns into the limits, so q − q_cmd can
+    # be a turn off (355.5° for a −4.5° correction).
+    # (Prismatic readings are mm: their difference as it is.)
+    correction = np.full_like(q, np.nan)
+    if q_cmd is not None:
+        delta = q - q_cmd
+        correction = np.where(calibrated.prismatic(), delta, _signed_angle_deg(delta))
     return CompensationResult(
         q_deg=q,
         residual_mm=pos,

@@ -67,7 +67,7 @@ from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
 from core.validation import ValidationReport, ValidationSource, holdout_split
 from core.verdict import Verdict
-from core.vocabulary import ROBUST_LOSSES, Outcome, Status
+from core.vocabulary import ROBUST_LOSSES, Outcome, RobustLoss, Status
 
 __all__ = [
     "ROBUST_LOSSES",
@@ -81,6 +81,12 @@ __all__ = [
     "predicted_tcp_rms_mm",
 ]
 
+#: The service's default loss (``/v1/calibrations``, the CSV upload): Cauchy, f_scale = 2.385 σ
+#: (σ the given noise, or the inliers' MAD): as efficient as least squares (95 %) on clean data,
+#: and a few gross errors (a mis-read jig, a tracker beam break) are flagged instead of pulling
+#: the fit. :func:`calibrate` itself defaults to plain least squares, which the study, the
+#: Cramér–Rao checks and the verdict's detectors are built on.
+DEFAULT_ROBUST: RobustLoss = "cauchy"
 #: f_scale in units of the noise σ: 95 % asymptotic efficiency under Gaussian noise.
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
@@ -281,7 +287,8 @@ def calibrate(
     noise : σ per position coordinate (mm) and orientation axis (degrees): row weights, and the
         known σ of the statistics. Default: ``Noise()`` weights (1 mm ≙ 1°) and σ estimated
         from the residuals.
-    robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
+    robust : ``"none"`` (plain least squares, the default here), ``"huber"`` or ``"cauchy"``
+        (:data:`DEFAULT_ROBUST`, the service's default).
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
     criterion : ``"bic"``, ``"aic"`` or ``"rank"``: what decides changes of the default
@@ -558,7 +565,8 @@ def _result(
         n_big = int(np.sum(big > scipy.stats.chi2.ppf(OUTLIER_PROBABILITY, k)))
         if n_big:
             run.warnings.append(
-                f"{n_big} measurement(s) lie beyond 3σ of the fit; consider robust='huber'"
+                f"{n_big} measurement(s) lie beyond 3σ of the fit; robust='cauchy' (the service's"
+                " default) flags gross errors instead of fitting them"
             )
     status: Status = "converged" if run.converged else "iteration_limit"
     message = (

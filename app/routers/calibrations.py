@@ -3,12 +3,13 @@ by id, with an HTML report."""
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
 import numpy as np
-from fastapi import APIRouter, File, Form, Path, Query, UploadFile
+from fastapi import APIRouter, File, Form, Path, Query, Request, UploadFile
 from fastapi.responses import HTMLResponse
 
 from app.analysis import observability
@@ -23,14 +24,16 @@ from app.convert import (
 from app.db import Store, new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.limits import checked_poses
 from app.responses import finite_json
 from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
 from app.schemas.observability import ObservabilityResponse
+from core.diagnosis import misfit_reasons, misfit_warning, position_residuals_mm
 from core.errors import InputError as CoreInputError
-from core.estimation import CalibrationResult, calibrate
-from core.measurement_io import parse_measurements_csv
+from core.estimation import DEFAULT_ROBUST, CalibrationResult, calibrate
+from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
 from core.model_selection import Criterion
@@ -56,6 +59,8 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    warnings: tuple[str, ...] = ()
+    lines: tuple[int, ...] | None = None
     holdout: float | None = None
     folds: int | None = None
     seed: int = 0
@@ -71,16 +76,18 @@ class Job:
 
 
 def measurement_set(
-    model: RobotModel, items: list[Measurement], where: str
-) -> tuple[MeasurementSet, list[str]]:
-    """The core MeasurementSet of request measurements, with their ids (default: index)."""
+    model: RobotModel, items: list[Measurement], where: str, allow_outside_limits: bool = False
+) -> tuple[MeasurementSet, list[str], list[str]]:
+    """The core MeasurementSet of request measurements, their ids (default: index) and the
+    unit warnings (422 for a pose outside the joint limits unless allowed)."""
     check_joint_counts(model, [m.q for m in items], ("body", where), "q")
     ids = unique_ids([m.id for m in items], where, "measurement")
     with at():
         ms = MeasurementSet.from_lists(
             [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
         )
-    return ms, ids
+    warnings = checked_poses(model, ms.q_deg, ids, where, allow_outside_limits)
+    return ms, ids, warnings
 
 
 def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
@@ -121,11 +128,25 @@ async def run_job(
     with at():
         result, analysis, note = await runner.run("calibration", _compute, job)
     robot = result.model.to_dict()
-    if job.name is not None:
-        robot["name"] = job.name
+    robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
     calibration_id = new_id()
-    robot_id = f"cal-{calibration_id}"
-    await in_thread(store.put_robot, robot, robot_id, "calibration")
+    notes = [*job.warnings, *(() if note is None else (note,))]
+    fitted = job.fitted()  # a holdout part is not fitted
+    reasons = misfit_reasons(
+        result.reduced_chi2, job.noise is not None, len(result.outliers), len(fitted)
+    )
+    if reasons:
+        notes.append(misfit_warning(reasons))
+    robot_id: str | None = f"cal-{calibration_id}"
+    if result.converged and not reasons:
+        await in_thread(store.put_robot, robot, robot_id, "calibration")
+    else:
+        robot_id = None  # a model that did not converge or does not fit is not for use
+        why = "did not converge" if not result.converged else "does not fit the measurements"
+        notes.append(
+            f"the calibrated model {why}: it is not stored as a robot (no robot_id); fix the"
+            " set-up and calibrate again"
+        )
     response = CalibrationResponse.from_result(
         result,
         id=calibration_id,
@@ -134,11 +155,13 @@ async def run_job(
         robot_id=robot_id,
         nominal=job.nominal,
         nominal_robot_id=job.nominal_robot_id,
-        ids=[job.ids[i] for i in job.fitted()],  # a holdout part is not fitted
-        kinds=[str(job.measurements.kinds[i]) for i in job.fitted()],
+        ids=[job.ids[i] for i in fitted],
+        kinds=[str(job.measurements.kinds[i]) for i in fitted],
         robust=job.robust,
         analysis=analysis,
-        notes=() if note is None else (note,),
+        notes=notes,
+        residual_xyz_mm=position_residuals_mm(result.model, job.measurements.subset(fitted)),
+        lines=None if job.lines is None else [job.lines[i] for i in fitted],
     )
     stored = finite_json(response.model_dump(mode="json"))
     await in_thread(store.put_result, "calibration", calibration_id, request, stored)
@@ -160,10 +183,11 @@ async def create_calibration(
             len(body.validation), settings.max_candidates, ("body", "validation"), "measurements"
         )
     model = await resolve_robot(body, store)
-    ms, ids = measurement_set(model, body.measurements, "measurements")
+    allow = body.allow_outside_limits
+    ms, ids, unit_warnings = measurement_set(model, body.measurements, "measurements", allow)
     validation = None
     if body.validation:
-        validation = measurement_set(model, body.validation, "validation")[0]
+        validation = measurement_set(model, body.validation, "validation", allow)[0]
     job = Job(
         nominal=model,
         nominal_robot_id=body.robot_id,
@@ -175,6 +199,7 @@ async def create_calibration(
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        warnings=tuple(unit_warnings),
         holdout=body.holdout,
         folds=body.folds,
         seed=body.seed,
@@ -185,12 +210,32 @@ async def create_calibration(
     return await run_job(job, request, store, runner)
 
 
+async def refuse_unknown_form_fields(request: Request) -> None:
+    """422 naming every form field the route does not declare (as JSON bodies refuse extra keys):
+    a mistyped option (``noise_mm`` for ``noise_position_mm``) must not be dropped silently."""
+    declared = [p.alias for p in request.scope["route"].dependant.body_params]
+    form = await request.form()  # parsed already for the declared fields; cached by Starlette
+    unknown = sorted(set(form.keys()) - set(declared))
+    if not unknown:
+        return
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, declared, n=1, cutoff=0.5)
+        hints.append(f"{name!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+    raise InputError(
+        ("body", unknown[0]),
+        f"unknown form field{'s' if len(unknown) > 1 else ''} {', '.join(hints)}; this upload"
+        f" takes {', '.join(declared)}",
+    )
+
+
 @router.post(
     "/csv",
     response_model=CalibrationResponse,
     summary="Calibrate (CSV file upload)",
 )
 async def create_calibration_csv(
+    request: Request,
     store: StoreDep,
     runner: RunnerDep,
     settings: SettingsDep,
@@ -201,7 +246,8 @@ async def create_calibration_csv(
             " 'q1,...,qn,measure,value1,...,value6' (core.measurement_io): joint readings in"
             " degrees; value1 the coordinate for x/y/z, value1..3 x, y, z mm for 'position',"
             " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty."
-            " Measurement ids are the row indices '0', '1', ..."
+            " An optional 'id' column names the measurements (a selection's plan.csv has it);"
+            " without it the ids are the row indices '0', '1', ..."
         ),
     ],
     robot_id: Annotated[
@@ -217,7 +263,9 @@ async def create_calibration_csv(
         str | None,
         Form(max_length=20_000, description="Comma-separated parameter names (default: all)."),
     ] = None,
-    robust: Annotated[Robust, Form(description="'none', 'huber' or 'cauchy'.")] = "none",
+    robust: Annotated[
+        Robust, Form(description="'cauchy' (default; robust), 'huber' or 'none' (plain LSQ).")
+    ] = DEFAULT_ROBUST,
     noise_position_mm: Annotated[
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
     ] = None,
@@ -225,6 +273,9 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    allow_outside_limits: Annotated[
+        bool, Form(description="Accept rows outside the joint limits (default: 422).")
+    ] = False,
     holdout: Annotated[
         float | None,
         Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
@@ -235,6 +286,7 @@ async def create_calibration_csv(
     seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
 ) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
+    await refuse_unknown_form_fields(request)
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
     raw = await file.read()
     try:
@@ -242,14 +294,18 @@ async def create_calibration_csv(
     except UnicodeDecodeError:
         raise InputError(("body", "file"), "the CSV file is not UTF-8 text") from None
     with at("file"):
-        ms = await runner.run("csv", parse_measurements_csv, text)
+        table = await runner.run("csv", parse_measurement_table, text)
+        ms = table.measurement_set()
     if ms.n_joints != model.n_joints:
         raise InputError(
             ("body", "file"),
             f"the file has {ms.n_joints} joint columns (q1..q{ms.n_joints}); the robot"
             f" {robot_id!r} has {model.n_joints} joints",
         )
-    ids = [str(i) for i in range(ms.n_measurements)]
+    ids = list(table.ids)
+    unit_warnings = checked_poses(
+        model, ms.q_deg, ids, "file", allow_outside_limits, lines=table.lines
+    )
     check_count(len(ids), settings.max_candidates, ("body", "file"), "measurements")
     names = None
     if parameters is not None and parameters.strip():
@@ -270,6 +326,8 @@ async def create_calibration_csv(
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        warnings=tuple(unit_warnings),
+        lines=table.lines,
         holdout=holdout,
         folds=folds,
         seed=seed,
@@ -282,6 +340,7 @@ async def create_calibration_csv(
         "robust": robust,
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
+        "allow_outside_limits": allow_outside_limits,
         "holdout": holdout,
         "folds": folds,
         "seed": seed,

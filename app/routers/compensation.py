@@ -74,5 +74,6 @@ async def compensate_targets(
             nominal=nominal,
             tolerance_mm=body.tolerance_mm,
             max_iterations=body.max_iterations,
+            match=body.match,
         )
     return CompensationResponse.from_result(result)

@@ -30,6 +30,10 @@ from core.measurements import Noise
 from core.observability import observability_indices, predicted_rms_mm
 from core.robot import RobotModel
 
+#: The seed's experiment is least squares under Gaussian noise (the linearized fast path is
+#: its Gauss–Newton step), not the service's robust default.
+LOSS = "none"
+
 #: Largest batch of (campaign, subset) fits sent to a worker process at once.
 MAX_TASKS_PER_BATCH = 60
 #: Batches per worker process at least (smaller batches keep the progress bar moving).
@@ -67,6 +71,7 @@ def _calibrate_subsets(tasks: list[tuple[int, np.ndarray]]) -> list[float]:
                 meas,
                 parameters=_WORKER["parameters"],
                 noise=noise,
+                robust=LOSS,
                 assess=False,  # figures only: no verdict needed per subset
             )
         except EstimationError:  # a subset that cannot identify the parameters: no figure
@@ -127,7 +132,14 @@ class _Experiment:
             for s in campaign_seeds
         ]
         self.fits = [
-            calibrate(nominal, m, parameters=self.parameters, noise=self.noise, assess=False)
+            calibrate(
+                nominal,
+                m,
+                parameters=self.parameters,
+                noise=self.noise,
+                robust=LOSS,
+                assess=False,
+            )
             for m in self.measured
         ]
         for i, fit in enumerate(self.fits):
@@ -192,6 +204,7 @@ class _Experiment:
                     meas,
                     parameters=self.parameters,
                     noise=self.noise,
+                    robust=LOSS,
                     assess=False,
                 ).model
             else:

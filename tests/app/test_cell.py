@@ -278,8 +278,9 @@ def test_a_whole_job_with_a_tracker_and_a_fixture(client: TestClient, seed: Robo
     plan = client.get(f"/v1/selections/{sel['id']}/plan.csv")
     assert plan.status_code == 200 and plan.headers["content-type"].startswith("text/csv")
     rows = [r for r in plan.text.splitlines() if r and not r.startswith("#")]
-    assert rows[0].split(",")[:7] == ["q1", "q2", "q3", "q4", "q5", "q6", "measure"]
-    plan_q = np.array([[float(v) for v in r.split(",")[:6]] for r in rows[1:]])
+    assert rows[0].split(",")[:8] == ["id", "q1", "q2", "q3", "q4", "q5", "q6", "measure"]
+    assert [r.split(",")[0] for r in rows[1:]] == order["ids"]
+    plan_q = np.array([[float(v) for v in r.split(",")[1:7]] for r in rows[1:]])
     np.testing.assert_array_equal(plan_q, [by_id[i] for i in order["ids"]])
 
 
@@ -292,6 +293,8 @@ def test_required_pose_that_fails_is_422(client: TestClient, seed: RobotModel) -
         {"id": f"k{i}", "q": [0, 5 * i, -5 * i, 0, 10, 0]} for i in range(6)
     ]
     body = {"robot_id": "seed", "candidates": cands, "count": 2, "required": ["away"]} | fields
+    # q1 = 180 deg is past the seed's limit: allowed here so that the cell check is what fails.
+    body["allow_outside_limits"] = True
     r = client.post("/v1/selections", json=body)
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "required", 0]
