@@ -35,6 +35,7 @@ import numpy as np
 from core.errors import MeasurementError, ModelError
 from core.jacobian import ErrorPropagation, error_propagation, pose_jacobian
 from core.kinematics import forward_kinematics
+from core.measurement_set import MeasurementSet
 from core.measurements import Noise
 from core.robot import Frame, RobotModel
 
@@ -405,3 +406,43 @@ def compliance_error_propagation(
     columns = ep.E[:, [at[r] for r in readings]] * tau[ep.row_pose][:, joints]
     E = np.asfortranarray(np.hstack([ep.E[:, : len(geometric)], columns]))
     return replace(ep, E=E, parameters=tuple(geometric) + tuple(names))
+
+
+# ---------------------------------------------------------------------- a robot's own compliance
+def model_loads(
+    model: RobotModel,
+    payload_kg: Any,
+    n_poses: int,
+    payload_com_mm: Any = None,
+    links: Sequence[LinkMass] = (),
+) -> Loads:
+    """:func:`check_loads` with the robot's gravity direction (−z unless it gives one)."""
+    gravity = DOWN if model.gravity is None else model.gravity
+    return check_loads(payload_kg, n_poses, payload_com_mm, gravity, links)
+
+
+def measurement_loads(model: RobotModel, measurements: MeasurementSet) -> Loads:
+    """The loads of a measurement set's payloads (``payload_kg``, ``payload_com_mm``)."""
+    return model_loads(
+        model,
+        measurements.payload_kg,
+        measurements.n_measurements,
+        measurements.payload_com_mm,
+    )
+
+
+def robot_q_deg(model: RobotModel, q_deg: np.ndarray, loads: Loads | None) -> np.ndarray:
+    """The joint readings the robot holds under ``loads`` with its own compliances
+    (``j{i}.compliance``), degrees, (N, n); ``q`` itself when rigid or unloaded."""
+    q = model.check_q(q_deg)
+    if loads is None or not model.has_compliance:
+        return q
+    return deflected_q_deg(model, q, model.compliance_rad(), loads)
+
+
+def robot_forward_kinematics(
+    model: RobotModel, q_deg: np.ndarray, loads: Loads | None
+) -> np.ndarray:
+    """TCP transforms of the robot under ``loads``, ``T(q + δq)`` with its own compliances,
+    shape (N, 4, 4), mm; the rigid FK when it has none."""
+    return forward_kinematics(model, robot_q_deg(model, q_deg, loads))

@@ -14,7 +14,10 @@ Format
   ``value1 … valueK`` (K ≤ 6)
       the measured value in mm and degrees: ``x``/``y``/``z`` fill ``value1`` (the one
       coordinate), ``position`` fills ``value1..3`` (x, y, z), ``pose`` fills ``value1..6``
-      (x, y, z, rx, ry, rz in the frame convention). Cells a kind does not use stay empty.
+      (x, y, z, rx, ry, rz in the frame convention). Cells a kind does not use stay empty;
+  ``payload_kg`` (optional)
+      the payload carried at that measurement, kg (≥ 0; an empty cell is 0), for joint
+      compliance (core.compliance; its centre of mass is the TCP).
 
   Example::
 
@@ -65,14 +68,24 @@ class MeasurementFileError(MeasurementError):
         return (type(self), (self.detail, self.line, self.column))
 
 
-def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
-    """Column indices of q1..qn, measure, value1..valueK."""
+#: The optional payload column's header.
+PAYLOAD_COLUMN = "payload_kg"
+
+
+def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int], int | None]:
+    """Column indices of q1..qn, measure, value1..valueK, and payload_kg (or None)."""
     names = [c.strip().lower() for c in cells]
     q_cols: dict[int, int] = {}
     v_cols: dict[int, int] = {}
     measure = None
+    payload = None
     for col, name in enumerate(names):
         shown = cells[col].strip()
+        if name == PAYLOAD_COLUMN:
+            if payload is not None:
+                raise MeasurementFileError("the column appears twice", line, shown)
+            payload = col
+            continue
         if (m := _Q.match(name)) is not None:
             slot, target = int(m.group(1)), q_cols
         elif (m := _VALUE.match(name)) is not None:
@@ -84,7 +97,9 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
             continue
         else:
             raise MeasurementFileError(
-                "unknown column; expected q1..qn, measure, value1..value6", line, shown
+                "unknown column; expected q1..qn, measure, value1..value6, payload_kg",
+                line,
+                shown,
             )
         if slot in target:
             raise MeasurementFileError("the column appears twice", line, shown)
@@ -111,6 +126,7 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int]]:
         [q_cols[i] for i in sorted(q_cols)],
         measure,
         [v_cols[i] for i in sorted(v_cols)],
+        payload,
     )
 
 
@@ -147,13 +163,14 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
     delimiter = ";" if ("," not in header_text and ";" in header_text) else ","
     rows = list(csv.reader([ln for _, ln in numbered], delimiter=delimiter))
     header = [c for c in rows[0]]
-    q_cols, m_col, v_cols = _header(header, header_line)
+    q_cols, m_col, v_cols, p_col = _header(header, header_line)
     names = [h.strip() for h in header]
     if len(numbered) == 1:
         raise MeasurementFileError("the file has a header but no measurements", header_line)
     n_meas = len(numbered) - 1
     q = np.empty((n_meas, len(q_cols)))
     values = np.full((n_meas, 6), np.nan)
+    payload = np.zeros(n_meas)
     kinds = []
     for r, ((line, _), cells) in enumerate(zip(numbered[1:], rows[1:], strict=True)):
         if len(cells) > len(header) and any(c.strip() for c in cells[len(header) :]):
@@ -193,18 +210,30 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
                     line,
                     names[col],
                 )
+        if p_col is not None and cells[p_col] != "":
+            payload[r] = _number(cells[p_col], line, names[p_col])
+            if payload[r] < 0:
+                raise MeasurementFileError(
+                    f"expected a mass ≥ 0 kg, got {cells[p_col]!r}", line, names[p_col]
+                )
         kinds.append(kind)
-    return MeasurementSet(q, np.array(kinds), values)
+    return MeasurementSet(q, np.array(kinds), values, payload)
 
 
 def format_measurements_csv(measurements: MeasurementSet) -> str:
-    """CSV text of ``measurements`` (header ``q1..qn,measure,value1..value6``), exact round trip."""
+    """CSV text of ``measurements`` (header ``q1..qn,measure,value1..value6``, and
+    ``payload_kg`` when some measurement carries one), exact round trip."""
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     n = measurements.n_joints
+    with_payload = measurements.has_payload
     writer.writerow(
-        [f"q{i}" for i in range(1, n + 1)] + ["measure"] + [f"value{i}" for i in range(1, 7)]
+        [f"q{i}" for i in range(1, n + 1)]
+        + ["measure"]
+        + [f"value{i}" for i in range(1, 7)]
+        + ([PAYLOAD_COLUMN] if with_payload else [])
     )
+    payload = measurements.payload_kg
     for i in range(measurements.n_measurements):
         vals = measurements.value_list(i)
         writer.writerow(
@@ -212,6 +241,7 @@ def format_measurements_csv(measurements: MeasurementSet) -> str:
             + [str(measurements.kinds[i])]
             + [repr(v) for v in vals]
             + [""] * (6 - len(vals))
+            + ([repr(float(payload[i]))] if with_payload and payload is not None else [])
         )
     return out.getvalue()
 

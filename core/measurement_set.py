@@ -50,11 +50,17 @@ class MeasurementSet:
         is given to every measurement).
     values : array, shape (N, 6), interface units, NaN in the columns a kind does not use
         (module docstring).
+    payload_kg : array, shape (N,), the payload carried at each measurement (kg, ≥ 0; None or
+        omitted: 0), for joint compliance (core.compliance).
+    payload_com_mm : array, shape (N, 3), its centre of mass in the tool frame (mm; None: the
+        TCP).
     """
 
     q_deg: np.ndarray
     kinds: np.ndarray
     values: np.ndarray
+    payload_kg: np.ndarray | None = None
+    payload_com_mm: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         try:
@@ -110,11 +116,19 @@ class MeasurementSet:
                 field=f"measurements[{i}].value[{j}]",
             )
         values[~used] = np.nan
-        for arr in (q, kinds, values):
+        payload, com = _payloads(self.payload_kg, self.payload_com_mm, n_meas)
+        for arr in (q, kinds, values, payload, com):
             arr.setflags(write=False)
         object.__setattr__(self, "q_deg", q)
         object.__setattr__(self, "kinds", kinds)
         object.__setattr__(self, "values", values)
+        object.__setattr__(self, "payload_kg", payload)
+        object.__setattr__(self, "payload_com_mm", com)
+
+    @property
+    def has_payload(self) -> bool:
+        """True when some measurement carries a payload."""
+        return bool(np.any(cast(np.ndarray, self.payload_kg) > 0))
 
     @property
     def n_measurements(self) -> int:
@@ -136,7 +150,13 @@ class MeasurementSet:
     def subset(self, indices: Sequence[int] | np.ndarray) -> MeasurementSet:
         """The measurements at ``indices`` (or a boolean mask), in that order."""
         idx = np.asarray(indices)
-        return MeasurementSet(self.q_deg[idx], self.kinds[idx], self.values[idx])
+        return MeasurementSet(
+            self.q_deg[idx],
+            self.kinds[idx],
+            self.values[idx],
+            cast(np.ndarray, self.payload_kg)[idx],
+            cast(np.ndarray, self.payload_com_mm)[idx],
+        )
 
     @classmethod
     def from_lists(
@@ -145,6 +165,8 @@ class MeasurementSet:
         kinds: Sequence[str] | str,
         values: Sequence[float | Sequence[float]],
         where: str = "measurements",
+        payload_kg: Sequence[float | None] | None = None,
+        payload_com_mm: Sequence[Sequence[float] | None] | None = None,
     ) -> MeasurementSet:
         """Build from plain lists, as the HTTP layer receives them.
 
@@ -155,6 +177,9 @@ class MeasurementSet:
         values : per measurement a number (``x``/``y``/``z``) or a list of 1, 3 or 6 numbers as
             the kind needs (mm; pose rx, ry, rz in degrees).
         where : prefix of the field names in error messages.
+        payload_kg : per measurement its payload (kg) or None (0); None: no payloads.
+        payload_com_mm : per measurement its payload's centre of mass (x, y, z mm in the tool
+            frame) or None (the TCP).
 
         Raises
         ------
@@ -212,7 +237,89 @@ class MeasurementSet:
                 )
             out[i, :need] = [_number(v, f"{where}[{i}].value[{j}]") for j, v in enumerate(nums)]
             kind_arr.append(kind)
-        return cls(np.array(q_arr), np.array(kind_arr), out)
+        payload = np.zeros(n_meas)
+        com = np.zeros((n_meas, 3))
+        for name, given in (("payload_kg", payload_kg), ("payload_com_mm", payload_com_mm)):
+            if given is not None and len(given) != n_meas:
+                raise MeasurementError(
+                    f"expected one {name} per measurement ({n_meas}), got {len(given)}",
+                    field=f"{where}.{name}",
+                )
+        for i, mass in enumerate(payload_kg or ()):
+            if mass is not None:
+                payload[i] = _mass(mass, f"{where}[{i}].payload_kg")
+        for i, point in enumerate(payload_com_mm or ()):
+            if point is None:
+                continue
+            if isinstance(point, (str, bytes)) or not isinstance(point, Sequence | np.ndarray):
+                raise MeasurementError(
+                    "expected x, y, z in mm", field=f"{where}[{i}].payload_com_mm"
+                )
+            if len(point) != 3:
+                raise MeasurementError(
+                    f"expected 3 numbers (x, y, z mm), got {len(point)}",
+                    field=f"{where}[{i}].payload_com_mm",
+                )
+            com[i] = [_number(v, f"{where}[{i}].payload_com_mm[{j}]") for j, v in enumerate(point)]
+        return cls(np.array(q_arr), np.array(kind_arr), out, payload, com)
+
+
+def _mass(value: Any, where: str) -> float:
+    """A payload mass: a finite number ≥ 0 (kg)."""
+    out = _number(value, where)
+    if out < 0:
+        raise MeasurementError(f"expected a mass ≥ 0 kg, got {out}", field=where)
+    return out
+
+
+def _payloads(payload_kg: Any, payload_com_mm: Any, n_meas: int) -> tuple[np.ndarray, np.ndarray]:
+    """Payload masses (N,) and centres of mass (N, 3), zeros when not given; checked."""
+    if payload_kg is None:
+        payload = np.zeros(n_meas)
+    else:
+        try:
+            payload = np.array(payload_kg, dtype=float)
+        except (TypeError, ValueError):
+            raise MeasurementError(
+                "expected numbers (kg)", field="measurements.payload_kg"
+            ) from None
+        if payload.ndim == 0:
+            payload = np.full(n_meas, float(payload))
+        if payload.shape != (n_meas,):
+            raise MeasurementError(
+                f"expected {n_meas} payloads (one per measurement), got shape {payload.shape}",
+                field="measurements.payload_kg",
+            )
+        bad = np.flatnonzero(~np.isfinite(payload) | (payload < 0))
+        if bad.size:
+            raise MeasurementError(
+                f"expected a finite mass ≥ 0 kg, got {payload[bad[0]]}",
+                field=f"measurements[{bad[0]}].payload_kg",
+            )
+    if payload_com_mm is None:
+        com = np.zeros((n_meas, 3))
+    else:
+        try:
+            com = np.array(payload_com_mm, dtype=float)
+        except (TypeError, ValueError):
+            raise MeasurementError(
+                "expected numbers, shape (N, 3)", field="measurements.payload_com_mm"
+            ) from None
+        if com.shape == (3,):
+            com = np.tile(com, (n_meas, 1))
+        if com.shape != (n_meas, 3):
+            raise MeasurementError(
+                f"expected shape ({n_meas}, 3), got {com.shape}",
+                field="measurements.payload_com_mm",
+            )
+        bad = np.argwhere(~np.isfinite(com))
+        if bad.size:
+            i, j = (int(v) for v in bad[0])
+            raise MeasurementError(
+                f"expected a finite number, got {com[i, j]}",
+                field=f"measurements[{i}].payload_com_mm[{j}]",
+            )
+    return payload, com
 
 
 def value_counts(kinds: np.ndarray) -> np.ndarray:

@@ -25,6 +25,10 @@ FRAME_FIELDS = ("x", "y", "z", "rx", "ry", "rz")
 JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
 #: Fields that are angles (stored in degrees, radians inside the engine).
 ANGLE_FIELDS = frozenset({"theta", "alpha", "beta", "rx", "ry", "rz"})
+#: A joint's compliance (CONVENTIONS.md): µrad/(N·m) in the model, rad/(N·m) inside the engine.
+COMPLIANCE_FIELD = "compliance"
+#: rad/(N·m) per µrad/(N·m).
+RAD_PER_MICRORAD = 1e-6
 
 
 def _finite(value: Any, where: str) -> float:
@@ -35,6 +39,24 @@ def _finite(value: Any, where: str) -> float:
     if not math.isfinite(out):
         raise ModelError(f"expected a finite number, got {out}", field=where)
     return out
+
+
+def _shown(key: str, value: float) -> float:
+    """Internal value → model units (degrees for angles, µrad/(N·m) for compliance)."""
+    if key == COMPLIANCE_FIELD:
+        return value / RAD_PER_MICRORAD
+    return math.degrees(value) if key in ANGLE_FIELDS else value
+
+
+def _direction(value: Any, where: str) -> tuple[float, float, float]:
+    """A nonzero 3-vector, normalized (a gravity direction)."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 3:
+        raise ModelError(f"expected three numbers (a direction), got {value!r}", field=where)
+    vec = [_finite(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    norm = math.sqrt(sum(v * v for v in vec))
+    if norm == 0.0:
+        raise ModelError("expected a nonzero direction, got (0, 0, 0)", field=where)
+    return (vec[0] / norm, vec[1] / norm, vec[2] / norm)
 
 
 @dataclass(frozen=True)
@@ -70,7 +92,8 @@ class Frame:
 
 @dataclass(frozen=True)
 class Joint:
-    """One revolute joint: ``theta, d, a, alpha, beta`` (degrees, mm), limits in degrees."""
+    """One revolute joint: ``theta, d, a, alpha, beta`` (degrees, mm), limits in degrees, and
+    its ``compliance`` (µrad per N·m of the torque it carries; 0: rigid; core.compliance)."""
 
     theta: float = 0.0
     d: float = 0.0
@@ -79,9 +102,10 @@ class Joint:
     beta: float = 0.0
     min: float | None = None
     max: float | None = None
+    compliance: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in JOINT_FIELDS:
+        for name in (*JOINT_FIELDS, COMPLIANCE_FIELD):
             object.__setattr__(self, name, _finite(getattr(self, name), name))
         for name in ("min", "max"):
             value = getattr(self, name)
@@ -94,16 +118,16 @@ class Joint:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "joint") -> Joint:
-        """Build from ``{"theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}``."""
+        """Build from ``{"theta", "d", "a", "alpha", "beta"?, "min"?, "max"?, "compliance"?}``."""
         if not isinstance(data, Mapping):
             raise ModelError(f"expected an object, got {type(data).__name__}", field=where)
-        allowed = set(JOINT_FIELDS) | {"min", "max"}
+        allowed = set(JOINT_FIELDS) | {"min", "max", COMPLIANCE_FIELD}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ModelError(f"unknown field(s) {unknown}; expected {sorted(allowed)}", field=where)
         values: dict[str, Any] = {}
         for k, v in data.items():
-            if k in ("min", "max") and v is None:
+            if k in ("min", "max", COMPLIANCE_FIELD) and v is None:
                 continue
             values[k] = _finite(v, f"{where}.{k}")
         try:
@@ -114,24 +138,31 @@ class Joint:
             ) from None
 
     def to_dict(self) -> dict[str, float | None]:
-        """Joint fields in degrees and mm; limits only when set."""
+        """Joint fields in degrees and mm; limits only when set; compliance only when not 0."""
         out: dict[str, float | None] = {k: getattr(self, k) for k in JOINT_FIELDS}
         if self.min is not None:
             out["min"] = self.min
         if self.max is not None:
             out["max"] = self.max
+        if self.compliance != 0.0:
+            out[COMPLIANCE_FIELD] = self.compliance
         return out
 
 
 @dataclass(frozen=True)
 class RobotModel:
-    """A serial revolute robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool`` (CONVENTIONS.md)."""
+    """A serial revolute robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool`` (CONVENTIONS.md).
+
+    ``gravity`` is the direction of gravity in the base frame (three numbers, normalized) when
+    the robot is not floor-mounted (wall, ceiling); None means −z (core.compliance).
+    """
 
     name: str
     convention: str
     joints: tuple[Joint, ...]
     base: Frame = field(default_factory=Frame)
     tool: Frame = field(default_factory=Frame)
+    gravity: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.convention not in CONVENTIONS:
@@ -152,6 +183,8 @@ class RobotModel:
                     f"must be 0 in the 'mdh' convention, got {joint.beta}",
                     field=f"joints[{i}].beta",
                 )
+        if self.gravity is not None:
+            object.__setattr__(self, "gravity", _direction(self.gravity, "gravity"))
 
     # ------------------------------------------------------------------ construction and I/O
     @classmethod
@@ -168,17 +201,21 @@ class RobotModel:
             joints=tuple(Joint.from_dict(j, f"joints[{i}]") for i, j in enumerate(joints)),
             base=Frame.from_dict(data.get("base"), "base"),
             tool=Frame.from_dict(data.get("tool"), "tool"),
+            gravity=data.get("gravity"),
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The API's ``Robot`` shape (mm, degrees)."""
-        return {
+        """The API's ``Robot`` shape (mm, degrees); ``gravity`` only when given."""
+        out: dict[str, Any] = {
             "name": self.name,
             "convention": self.convention,
             "joints": [j.to_dict() for j in self.joints],
             "base": self.base.to_dict(),
             "tool": self.tool.to_dict(),
         }
+        if self.gravity is not None:
+            out["gravity"] = list(self.gravity)
+        return out
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -198,13 +235,28 @@ class RobotModel:
         names += [f"tool.{k}" for k in FRAME_FIELDS]
         return names
 
+    def compliance_names(self) -> list[str]:
+        """``j{i}.compliance`` of every joint, base to tool (not in :meth:`parameter_names`:
+        they are not geometric; :meth:`parameter_vector` and :meth:`with_parameters` take them)."""
+        return [f"j{i}.{COMPLIANCE_FIELD}" for i in range(1, self.n_joints + 1)]
+
+    def compliance_rad(self) -> np.ndarray:
+        """Joint compliances in rad/(N·m), shape (n,)."""
+        return np.array([j.compliance for j in self.joints]) * RAD_PER_MICRORAD
+
+    @property
+    def has_compliance(self) -> bool:
+        """True when some joint has a nonzero compliance."""
+        return any(j.compliance != 0.0 for j in self.joints)
+
     def parameter_vector(self, names: Sequence[str] | None = None) -> np.ndarray:
-        """Values of ``names`` (default: all) in internal units: mm and radians, shape (L,)."""
+        """Values of ``names`` (default: all geometric) in internal units: mm, radians and
+        rad/(N·m) for ``j{i}.compliance``, shape (L,)."""
         names = self.parameter_names() if names is None else list(names)
         return np.array([self._get(n) for n in names], dtype=float)
 
     def with_parameters(self, names: Sequence[str], values: np.ndarray) -> RobotModel:
-        """A copy with ``names`` set to ``values`` (internal units: mm, radians)."""
+        """A copy with ``names`` set to ``values`` (internal units: mm, radians, rad/(N·m))."""
         values = np.asarray(values, dtype=float)
         if values.shape != (len(names),):
             raise ModelError(f"expected shape ({len(names)},), got {values.shape}", field="values")
@@ -212,7 +264,7 @@ class RobotModel:
         base, tool = self.base.to_dict(), self.tool.to_dict()
         for name, value in zip(names, values, strict=True):
             owner, key = self._split(name)
-            shown = math.degrees(value) if key in ANGLE_FIELDS else float(value)
+            shown = _shown(key, float(value))
             if owner == "base":
                 base[key] = shown
             elif owner == "tool":
@@ -226,9 +278,14 @@ class RobotModel:
             tool=Frame(**tool),
         )
 
-    def check_parameter_names(self, names: Sequence[str], where: str = "parameters") -> list[str]:
-        """Return ``names`` as a list, raising :class:`ModelError` on unknown or repeated ones."""
+    def check_parameter_names(
+        self, names: Sequence[str], where: str = "parameters", compliance: bool = False
+    ) -> list[str]:
+        """Return ``names`` as a list, raising :class:`ModelError` on unknown or repeated ones;
+        ``j{i}.compliance`` names are known only with ``compliance=True``."""
         known = set(self.parameter_names())
+        if compliance:
+            known |= set(self.compliance_names())
         names = list(names)
         unknown = [n for n in names if n not in known]
         if unknown:
@@ -246,7 +303,8 @@ class RobotModel:
         owner, _, key = name.partition(".")
         if owner in ("base", "tool") and key in FRAME_FIELDS:
             return owner, key
-        if owner.startswith("j") and owner[1:].isdigit() and key in self.joint_fields():
+        keys = (*self.joint_fields(), COMPLIANCE_FIELD)
+        if owner.startswith("j") and owner[1:].isdigit() and key in keys:
             index = int(owner[1:]) - 1
             if 0 <= index < self.n_joints:
                 return index, key
@@ -256,6 +314,8 @@ class RobotModel:
         owner, key = self._split(name)
         holder = self.base if owner == "base" else self.tool if owner == "tool" else None
         value = getattr(holder if holder is not None else self.joints[cast(int, owner)], key)
+        if key == COMPLIANCE_FIELD:
+            return float(value) * RAD_PER_MICRORAD
         return math.radians(value) if key in ANGLE_FIELDS else float(value)
 
     # ------------------------------------------------------------------ joint readings

@@ -1,6 +1,7 @@
 """Simulated measurements from a "real" robot model: the ground truth of tests and studies.
 
-The measured value is the real model's TCP (CONVENTIONS.md), plus Gaussian noise:
+The measured value is the real model's TCP (CONVENTIONS.md) — under the measurement's payload
+``T(q + δq)`` when the real model has joint compliances (core.compliance) — plus Gaussian noise:
 
 * position coordinates: ``N(0, σ_p²)`` per coordinate (mm);
 * pose orientation: ``R_meas = exp([δφ]×) · R_real`` with ``δφ ~ N(0, σ_o² I)`` (rad, base
@@ -17,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.compliance import Loads, model_loads, robot_forward_kinematics
 from core.errors import InputError
 from core.frames import matrix_from_rpy_rad, rpy_rad_from_matrix
-from core.kinematics import forward_kinematics
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise, check_kinds
 from core.robot import RobotModel
@@ -56,9 +57,12 @@ def _rotation_from_vector(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
 
 
-def exact_values(real: RobotModel, q_deg: np.ndarray, kinds: np.ndarray) -> np.ndarray:
-    """Noise-free values of the real model, shape (N, 6), NaN-padded (core.measurement_set)."""
-    transforms = forward_kinematics(real, q_deg)
+def exact_values(
+    real: RobotModel, q_deg: np.ndarray, kinds: np.ndarray, loads: Loads | None = None
+) -> np.ndarray:
+    """Noise-free values of the real model (deflected under ``loads`` by its compliances),
+    shape (N, 6), NaN-padded (core.measurement_set)."""
+    transforms = robot_forward_kinematics(real, q_deg, loads)
     values = np.full((transforms.shape[0], 6), np.nan)
     pos = transforms[:, :3, 3]
     full = (kinds == "position") | (kinds == "pose")
@@ -80,6 +84,8 @@ def simulate(
     outlier_fraction: float = 0.0,
     outlier_mm: float = 0.0,
     rng: np.random.Generator | None = None,
+    payload_kg: float | Sequence[float] | np.ndarray | None = None,
+    payload_com_mm: Sequence[float] | np.ndarray | None = None,
 ) -> SimulatedMeasurements:
     """Simulate measurements of ``real`` and keep the truth (see :func:`simulate_measurements`)."""
     q = real.check_q(q_deg)
@@ -95,7 +101,10 @@ def simulate(
         )
     if rng is None:
         rng = np.random.default_rng(seed)
-    exact = exact_values(real, q, kinds_arr)
+    loads = None
+    if payload_kg is not None:
+        loads = model_loads(real, payload_kg, n_meas, payload_com_mm)
+    exact = exact_values(real, q, kinds_arr, loads)
     values = exact.copy()
     if noise is not None:
         n_pos = np.where(np.isin(kinds_arr, ("pose", "position")), 3, 1)
@@ -120,10 +129,18 @@ def simulate(
         values[idx[one_row], 0] += sign[one_row] * outlier_mm
         values[idx[~one_row], :3] += outlier_mm * direction[~one_row]
     return SimulatedMeasurements(
-        measurements=MeasurementSet(q, kinds_arr, values),
-        exact=MeasurementSet(q, kinds_arr, exact),
+        measurements=MeasurementSet(
+            q, kinds_arr, values, _or_none(loads, "mass_kg"), _or_none(loads, "com_mm")
+        ),
+        exact=MeasurementSet(
+            q, kinds_arr, exact, _or_none(loads, "mass_kg"), _or_none(loads, "com_mm")
+        ),
         gross=gross,
     )
+
+
+def _or_none(loads: Loads | None, name: str) -> np.ndarray | None:
+    return None if loads is None else getattr(loads, name)
 
 
 def simulate_measurements(
@@ -135,6 +152,8 @@ def simulate_measurements(
     outlier_fraction: float = 0.0,
     outlier_mm: float = 0.0,
     rng: np.random.Generator | None = None,
+    payload_kg: float | Sequence[float] | np.ndarray | None = None,
+    payload_com_mm: Sequence[float] | np.ndarray | None = None,
 ) -> MeasurementSet:
     """Measurements a cell would record on the ``real`` robot at joint readings ``q_deg``.
 
@@ -147,9 +166,23 @@ def simulate_measurements(
     seed, rng : randomness (``rng`` wins when both are given); same seed, same measurements.
     outlier_fraction : fraction of the measurements (rounded) given a gross error.
     outlier_mm : size of a gross error (mm).
+    payload_kg : the payload carried at each measurement (one number or N, kg), recorded in
+        the set; the real model's joint compliances deflect the TCP under it.
+    payload_com_mm : its centre of mass in the tool frame (3 or (N, 3), mm; default the TCP).
 
     Returns
     -------
     MeasurementSet with values in interface units (core.measurement_set).
     """
-    return simulate(real, q_deg, kinds, noise, seed, outlier_fraction, outlier_mm, rng).measurements
+    return simulate(
+        real,
+        q_deg,
+        kinds,
+        noise,
+        seed,
+        outlier_fraction,
+        outlier_mm,
+        rng,
+        payload_kg,
+        payload_com_mm,
+    ).measurements
