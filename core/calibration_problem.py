@@ -7,6 +7,11 @@ Residual rows follow ``core.measurements.row_layout``: position rows ``p_model �
 equations (4)–(6), :func:`core.jacobian.stacked_jacobian`). The joint readings, the row layout
 and the row σ are checked and computed once, when the problem is built; every residual and
 Jacobian evaluation of the fit reuses them.
+
+Joint compliance (core.compliance): when the measurements carry payloads, the parameter vector
+holds, after the chain's geometric values, every joint's compliance (rad/(N·m)); the model's
+TCP is then ``T(q + c·τ(q))`` with τ the gravity torques of the current geometry, and the
+Jacobian's compliance columns are equation (3) of core.compliance.
 """
 
 from __future__ import annotations
@@ -19,6 +24,12 @@ import numpy as np
 import scipy.optimize
 
 from core.chain import compile_chain
+from core.compliance import (
+    compliant_stacked_jacobian,
+    gravity_torques,
+    is_compliance,
+    measurement_loads,
+)
 from core.frames import matrix_from_rpy_rad, rotation_error_rad
 from core.identifiability import DEFAULT_RTOL, Dependency, Identifiability, identify
 from core.jacobian import stacked_jacobian
@@ -34,15 +45,28 @@ MAD_TO_SIGMA = 1.4826
 class CalibrationProblem:
     """Residuals and Jacobian of one measurement set against one model family."""
 
-    def __init__(self, nominal: RobotModel, meas: MeasurementSet, noise: Noise) -> None:
+    def __init__(
+        self,
+        nominal: RobotModel,
+        meas: MeasurementSet,
+        noise: Noise,
+        compliance: bool = False,
+    ) -> None:
         self.nominal = nominal
         self.noise = noise
         self.q_deg = meas.q_deg
         self.q_rad = np.radians(meas.q_deg)
         self.kinds = meas.kinds
         self.chain = compile_chain(nominal)
-        self.index = self.chain.index_of()
-        self.values0 = nominal.parameter_vector(self.chain.names)
+        #: compliances are estimated (candidates of the identifiable set)
+        self.compliance = compliance
+        self.loads = measurement_loads(nominal, meas) if meas.has_payload else None
+        self.names = list(self.chain.names)
+        self.n_chain = len(self.names)
+        if self.loads is not None:
+            self.names += nominal.compliance_names()
+        self.index = {name: k for k, name in enumerate(self.names)}
+        self.values0 = nominal.parameter_vector(self.names)
         row_pose, row_comp = row_layout(meas.kinds)
         self.row_pose, self.row_comp = row_pose, row_comp
         self.sigma = noise.row_sigma(row_comp)
@@ -62,13 +86,24 @@ class CalibrationProblem:
         self.ori_comp = row_comp[self.ori_rows] - 3
         self.n_rows = row_pose.size
 
+    def candidate_names(self, model: RobotModel) -> list[str]:
+        """The names the identifiable set is chosen from: geometric, and the compliances when
+        they are estimated."""
+        names = model.parameter_names()
+        return names + model.compliance_names() if self.compliance else names
+
     def raw_residuals(self, model: RobotModel) -> np.ndarray:
         """Unwhitened residual rows (mm, rad) of ``model``, shape (m,)."""
-        values = model.parameter_vector(self.chain.names)
+        values = model.parameter_vector(self.names)
         return self.raw_values(values)
 
     def raw_values(self, values: np.ndarray) -> np.ndarray:
-        walk = walk_chain(self.chain, values, self.q_rad)
+        q_rad = self.q_rad
+        if self.loads is not None and np.any(values[self.n_chain :]):
+            # The arm holds q + c·τ(q), τ from the current geometry (core.compliance (1)–(2)).
+            tau = gravity_torques(self.model_for(values), self.q_deg, self.loads)
+            q_rad = q_rad + values[self.n_chain :] * tau
+        walk = walk_chain(self.chain, values[: self.n_chain], q_rad)
         out = np.empty(self.n_rows)
         out[self.pos_rows] = walk.origin[self.pos_comp, self.pos_pose] - self.pos_value
         if self.ori_rows.size:
@@ -85,10 +120,30 @@ class CalibrationProblem:
         return values
 
     def model_for(self, values: np.ndarray) -> RobotModel:
-        return self.nominal.with_parameters(self.chain.names, values)
+        return self.nominal.with_parameters(self.names, values)
 
     def whitened_jacobian(self, model: RobotModel, names: Sequence[str]) -> np.ndarray:
-        """``E_w`` (m, L) at ``model`` (``names`` valid; rows whitened by the stored σ)."""
+        """``E_w`` (m, L) at ``model`` (``names`` valid; rows whitened by the stored σ); at the
+        deflected poses, with compliance columns, when the measurements carry payloads."""
+        if self.loads is not None and (
+            model.has_compliance or any(is_compliance(n) for n in names)
+        ):
+            return compliant_stacked_jacobian(
+                model,
+                self.q_deg,
+                model.compliance_rad(),
+                self.loads,
+                names,
+                self.row_pose,
+                self.row_comp,
+                self.sigma,
+            )
+        if any(is_compliance(n) for n in names):  # no payload: no torque, no effect
+            out = np.zeros((self.n_rows, len(names)), order="F")
+            geo = [k for k, n in enumerate(names) if not is_compliance(n)]
+            if geo:
+                out[:, geo] = self.whitened_jacobian(model, [names[k] for k in geo])
+            return out
         e_w, _ = stacked_jacobian(
             model, self.q_deg, list(names), self.row_pose, self.row_comp, self.sigma
         )
@@ -197,7 +252,7 @@ def dependencies_at(
     """For every parameter not in ``names``: is its column (at ``model``) in the span of the
     estimated ones (the rule of :func:`identify`: unit columns, residual ≤ rtol)? Returns the
     dependent ones with their combinations, and the names of the others (held, not dependent)."""
-    all_names = model.parameter_names()
+    all_names = prob.candidate_names(model)
     others = [n for n in all_names if n not in set(names)]
     if not others:
         return (), []

@@ -33,10 +33,10 @@ from typing import Any
 import numpy as np
 
 from core.errors import MeasurementError, ModelError
-from core.jacobian import ErrorPropagation, error_propagation, pose_jacobian
+from core.jacobian import ErrorPropagation, pose_jacobian, stacked_jacobian
 from core.kinematics import forward_kinematics
 from core.measurement_set import MeasurementSet
-from core.measurements import Noise
+from core.measurements import Noise, check_kinds, row_layout
 from core.robot import Frame, RobotModel
 
 #: Standard gravity, m/s² (CONVENTIONS.md).
@@ -360,6 +360,45 @@ def deflected_forward_kinematics(
     return forward_kinematics(model, deflected_q_deg(model, q_deg, compliance, loads))
 
 
+def is_compliance(name: str) -> bool:
+    """True for a ``j{i}.compliance`` name."""
+    return name.endswith(".compliance")
+
+
+def compliant_stacked_jacobian(
+    model: RobotModel,
+    q_deg: np.ndarray,
+    compliance: np.ndarray,
+    loads: Loads,
+    names: Sequence[str],
+    row_pose: np.ndarray,
+    row_comp: np.ndarray,
+    sigma: np.ndarray | None = None,
+) -> np.ndarray:
+    """E (m, L) of the deflected model for checked inputs, columns in ``names`` order: a
+    geometric name's column at the deflected pose q + δq, a ``j{i}.compliance`` column by
+    equation (3) (per rad/(N·m)); rows as :func:`core.jacobian.stacked_jacobian` (whitened by
+    ``sigma`` when given). Geometric columns neglect ∂τ/∂geometry (relative order c·τ)."""
+    names = list(names)
+    tau = gravity_torques(model, q_deg, loads)
+    q_defl = q_deg + np.degrees(deflection_rad(compliance, tau))
+    readings = _reading_names(model)
+    joint_of = {n: int(n.split(".")[0][1:]) - 1 for n in names if is_compliance(n)}
+    # One walk for all: a joint's reading column may also be a requested geometric one (theta).
+    union = [n for n in names if not is_compliance(n)]
+    union += [r for r in (readings[j] for j in joint_of.values()) if r not in union]
+    at = {n: k for k, n in enumerate(union)}
+    e_u, _ = stacked_jacobian(model, q_defl, union, row_pose, row_comp, sigma)
+    out = np.empty((row_pose.size, len(names)), order="F")
+    for k, name in enumerate(names):
+        if name in joint_of:
+            j = joint_of[name]
+            out[:, k] = e_u[:, at[readings[j]]] * tau[row_pose, j]
+        else:
+            out[:, k] = e_u[:, at[name]]
+    return out
+
+
 def compliance_error_propagation(
     model: RobotModel,
     q_deg: np.ndarray,
@@ -394,18 +433,27 @@ def compliance_error_propagation(
         raise ModelError(
             f"unknown compliance name(s) {unknown}; expected some of {known}", "parameters"
         )
-    tau = gravity_torques(model, q, loads)
-    q_defl = q + np.degrees(deflection_rad(c, tau))
     geometric = model.parameter_names() if parameters is None else list(parameters)
-    joints = [int(n.split(".")[0][1:]) - 1 for n in names]
-    readings = [_reading_names(model)[j] for j in joints]
-    # One walk for both: a reading column may also be a requested geometric one (theta).
-    union = geometric + [r for r in readings if r not in geometric]
-    ep = error_propagation(model, q_defl, kinds, union, noise)
-    at = {name: k for k, name in enumerate(union)}
-    columns = ep.E[:, [at[r] for r in readings]] * tau[ep.row_pose][:, joints]
-    E = np.asfortranarray(np.hstack([ep.E[:, : len(geometric)], columns]))
-    return replace(ep, E=E, parameters=tuple(geometric) + tuple(names))
+    geometric = model.check_parameter_names(geometric)
+    if loads.n_poses != q.shape[0]:
+        raise MeasurementError(
+            f"expected {q.shape[0]} payloads (one per pose), got {loads.n_poses}", "payload_kg"
+        )
+    kinds_arr = check_kinds(kinds, q.shape[0])
+    row_pose, row_comp = row_layout(kinds_arr)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    all_names = geometric + names
+    E = compliant_stacked_jacobian(model, q, c, loads, all_names, row_pose, row_comp, sigma)
+    tcp = forward_kinematics(model, deflected_q_deg(model, q, c, loads))
+    return ErrorPropagation(
+        E=E,
+        parameters=tuple(all_names),
+        row_pose=row_pose,
+        row_component=row_comp,
+        kinds=kinds_arr,
+        tcp_mm=tcp[:, :3, 3],
+        noise=noise,
+    )
 
 
 # ---------------------------------------------------------------------- a robot's own compliance

@@ -15,6 +15,12 @@ nominal values can hide parameters that the real robot exposes (parallel axes at
 on the last axis), so after each fit the identifiability is checked again at the estimate and the
 fit is repeated while the identified set grows.
 
+Joint compliance (``compliance=True``, core.compliance): the measurements carry payloads; the
+identifiable ``j{i}.compliance`` join the parameter vector (rad/(N·m) inside, µrad/(N·m) in the
+estimates), the residuals use the deflected TCP ``T(q + c·τ(q))`` and the Jacobian the
+compliance columns. A model that already has compliances is deflected whether or not they are
+estimated.
+
 Statistics (Gauss–Markov at the solution): ``C = s² (J_wᵀ J_w)⁻¹`` with J_w the whitened E at
 the estimate and s = 1 when the noise is given (σ known), otherwise the residual estimate
 ``s² = Σ r_w² / (m − L)``. Under a robust loss, s is the normalized MAD of the whitened
@@ -34,8 +40,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.optimize
@@ -51,13 +58,19 @@ from core.calibration_problem import (
     measurement_residuals,
     rms,
 )
+from core.compliance import (
+    compliance_names,
+    compliant_stacked_jacobian,
+    is_compliance,
+    model_loads,
+)
 from core.errors import EstimationError
 from core.identifiability import Dependency, identify
-from core.jacobian import error_propagation
+from core.jacobian import error_propagation, pose_jacobian
 from core.measurement_set import MeasurementError, MeasurementSet
-from core.measurements import Noise
+from core.measurements import Noise, check_kinds, row_layout
 from core.observability import predicted_rms_mm
-from core.robot import ANGLE_FIELDS, ModelError, RobotModel
+from core.robot import ANGLE_FIELDS, RAD_PER_MICRORAD, ModelError, RobotModel
 from core.vocabulary import ROBUST_LOSSES, Outcome, Status
 
 __all__ = [
@@ -170,9 +183,23 @@ def _check_inputs(
     validation: MeasurementSet | None,
     robust: str,
     max_iterations: int,
+    compliance: bool = False,
 ) -> None:
     """Every input of :func:`calibrate` checked once (the fit's inner loops trust them)."""
     _check_measurements(nominal, measurements, "measurements")
+    if not isinstance(compliance, bool):
+        raise EstimationError(f"expected true or false, got {compliance!r}", field="compliance")
+    if compliance and not compliance_names(nominal):
+        raise EstimationError(
+            "this robot has no revolute joint: joint compliance is defined for revolute joints",
+            field="compliance",
+        )
+    if compliance and not measurements.has_payload:
+        raise EstimationError(
+            "no measurement carries a payload (payload_kg > 0): the compliances have no "
+            "effect on these measurements; measure some poses under a payload",
+            field="compliance",
+        )
     if robust not in ROBUST_LOSSES:
         raise EstimationError(
             f"expected one of {list(ROBUST_LOSSES)}, got {robust!r}", field="robust"
@@ -203,7 +230,7 @@ def _choose_parameters(
 ) -> tuple[list[str], bool]:
     """The parameter set at ``model`` and whether the caller fixed it."""
     if parameters is None:
-        names = model.parameter_names()
+        names = prob.candidate_names(model)
         ident = identify(prob.whitened_jacobian(model, names), names)
         if ident.rank == 0:
             raise EstimationError("these measurements identify no parameter", field="measurements")
@@ -216,11 +243,16 @@ def _choose_parameters(
             )
         return list(ident.identifiable), False
     try:
-        names = model.check_parameter_names(parameters)
+        names = model.check_parameter_names(parameters, compliance=prob.compliance)
     except ModelError as exc:
         raise EstimationError(exc.message, field=exc.field) from None
     if not names:
         raise EstimationError("expected at least one parameter name", field="parameters")
+    if prob.compliance and not any(is_compliance(n) for n in names):
+        # compliance=True adds the compliances these measurements identify beside the list
+        extra = [n for n in model.compliance_names() if n not in names]
+        ident = identify(prob.whitened_jacobian(model, names + extra), names + extra)
+        names = names + [n for n in extra if n in ident.identifiable]
     if prob.n_rows < len(names):
         raise EstimationError(
             f"{len(prob.kinds)} measurements give {prob.n_rows} rows, fewer than "
@@ -247,6 +279,7 @@ def calibrate(
     robust: str = "none",
     validation: MeasurementSet | None = None,
     max_iterations: int = 100,
+    compliance: bool = False,
 ) -> CalibrationResult:
     """Estimate the geometric parameters from measurements (module docstring for the method).
 
@@ -262,6 +295,8 @@ def calibrate(
     robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
+    compliance : also estimate the joint compliances ``j{i}.compliance`` the measurements
+        identify (they need payloads, ``MeasurementSet.payload_kg``).
 
     Returns
     -------
@@ -273,7 +308,7 @@ def calibrate(
     """
     with single_threaded_blas():  # small dense problems: BLAS threads only contend
         return _calibrate(
-            nominal, measurements, parameters, noise, robust, validation, max_iterations
+            nominal, measurements, parameters, noise, robust, validation, max_iterations, compliance
         )
 
 
@@ -332,11 +367,14 @@ def _fit_and_grow(
         model = prob.model_for(run.base)
         if fixed:
             break
-        all_names = model.parameter_names()
+        all_names = prob.candidate_names(model)
         ident = identify(prob.whitened_jacobian(model, all_names), all_names)
         if ident.rank <= len(run.names) or refit == MAX_REFITS:
             break
-        grown = grown_parameters(prob, model, run.names, ident)
+        # A compliance the nominal model does not identify (e.g. j1's, a vertical first axis)
+        # shows at the estimate only through small geometric deviations (a tilted axis 1):
+        # rank-identifiable there, but with a standard error far beyond any real compliance.
+        grown = [n for n in grown_parameters(prob, model, run.names, ident) if not is_compliance(n)]
         if not grown:
             break
         run.warnings.append(
@@ -438,18 +476,28 @@ def _statistics(
 def _estimates(
     nominal: RobotModel, model: RobotModel, names: list[str], std: np.ndarray
 ) -> tuple[ParameterEstimate, ...]:
-    """Nominal, estimate and standard error per name, in interface units (mm, degrees)."""
+    """Nominal, estimate and standard error per name, in interface units (mm, degrees,
+    µrad/(N·m))."""
     nominal_vec = nominal.parameter_vector(names)
     est_vec = model.parameter_vector(names)
     out = []
     for i, name in enumerate(names):
-        to_shown = math.degrees if name.split(".", 1)[1] in ANGLE_FIELDS else float
+        to_shown: Callable[[float], float] = float
+        if is_compliance(name):
+            to_shown = _microrad
+        elif name.split(".", 1)[1] in ANGLE_FIELDS:
+            to_shown = math.degrees
         out.append(
             ParameterEstimate(
                 name, to_shown(nominal_vec[i]), to_shown(est_vec[i]), to_shown(std[i])
             )
         )
     return tuple(out)
+
+
+def _microrad(value: float) -> float:
+    """rad/(N·m) → µrad/(N·m)."""
+    return value / RAD_PER_MICRORAD
 
 
 def _result(
@@ -467,6 +515,15 @@ def _result(
     nominal, names, raw, s2 = prob.nominal, run.names, robust_fit.raw, stats.s2
     outliers = robust_fit.outliers
     deps, held = dependencies_at(prob, model, names)
+    weak = [n for n in held if is_compliance(n)]
+    if weak:
+        held = [n for n in held if not is_compliance(n)]
+        deps = deps + tuple(Dependency(n, (), ()) for n in weak)
+        run.warnings.append(
+            f"{weak}: no effect on these measurements at the nominal model (e.g. a vertical "
+            "axis, or a payload on the joint's axis), only through small geometric deviations "
+            "at the estimate; not estimated"
+        )
     if held:  # only possible with an explicit list
         run.warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
     before_pos, before_ori = prob.per_measurement(prob.raw_values(prob.values0))
@@ -476,7 +533,7 @@ def _result(
     val_rms = val_before = None
     if validation is not None:
         vp = CalibrationProblem(nominal, validation, prob.noise)
-        val_rms = rms(vp.per_measurement(vp.raw_values(run.base))[0])
+        val_rms = rms(vp.per_measurement(vp.raw_residuals(model))[0])
         val_before = rms(vp.per_measurement(vp.raw_values(vp.values0))[0])
     if robust == "none":
         big = prob.chi2_per_measurement(raw) / (s2 if math.isfinite(s2) and s2 > 0 else 1.0)
@@ -529,13 +586,16 @@ def _calibrate(
     robust: str,
     validation: MeasurementSet | None,
     max_iterations: int,
+    compliance: bool = False,
 ) -> CalibrationResult:
     """:func:`calibrate` in its steps: check, choose the parameters, fit (and grow the set),
     robust re-fit and outliers, statistics, result."""
     start = time.perf_counter()
-    _check_inputs(nominal, measurements, validation, robust, max_iterations)
+    _check_inputs(nominal, measurements, validation, robust, max_iterations, compliance)
     sigma_known = noise is not None
-    prob = CalibrationProblem(nominal, measurements, noise if noise is not None else Noise())
+    prob = CalibrationProblem(
+        nominal, measurements, noise if noise is not None else Noise(), compliance
+    )
     names, fixed = _choose_parameters(prob, nominal, parameters)
     run = _Run(base=prob.values0.copy(), names=names)
     model = _fit_and_grow(prob, run, fixed, max_iterations)
@@ -554,20 +614,47 @@ def predicted_tcp_rms_mm(
     parameters: Sequence[str],
     noise: Noise,
     q_eval_deg: np.ndarray,
+    eval_payload_kg: float | Sequence[float] | np.ndarray = 0.0,
 ) -> float:
     """Cramér–Rao prediction of the RMS TCP position error (mm) after calibration
     (CONVENTIONS.md): ``sqrt(mean_j trace(J_j C J_jᵀ))``, ``C = (E_wᵀE_w)⁻¹`` from the measured
     poses (whitened by ``noise``) and J_j the position blocks at ``q_eval_deg`` (P, n), both for
-    ``parameters`` at ``model``."""
+    ``parameters`` at ``model``.
+
+    With ``j{i}.compliance`` among ``parameters`` (or a compliant ``model``), both are taken
+    under the payloads (the measurements' ``payload_kg``; ``eval_payload_kg`` at the evaluation
+    poses, one number or P), with the compliance columns of core.compliance."""
+    payload: Any = None
+    com: Any = None
     if isinstance(measurements, MeasurementSet):
         q, kinds = measurements.q_deg, measurements.kinds
+        if measurements.has_payload:
+            payload, com = measurements.payload_kg, measurements.payload_com_mm
     else:
         q, kinds = measurements
-    e_w = error_propagation(model, q, kinds, list(parameters), noise).E
-    from core.jacobian import pose_jacobian
-
-    j_eval, _ = pose_jacobian(model, q_eval_deg, list(parameters), orientation=False)
-    return predicted_rms_mm(e_w, j_eval)
+    names = list(parameters)
+    compliant = model.has_compliance or any(is_compliance(n) for n in names)
+    if not compliant:
+        e_w = error_propagation(model, q, kinds, names, noise).E
+        j_eval, _ = pose_jacobian(model, q_eval_deg, names, orientation=False)
+        return predicted_rms_mm(e_w, j_eval)
+    q = model.check_q(q)
+    kinds_arr = check_kinds(kinds, q.shape[0])
+    row_pose, row_comp = row_layout(kinds_arr)
+    c = model.compliance_rad()
+    loads = model_loads(
+        model, 0.0 if payload is None else payload, q.shape[0], None if payload is None else com
+    )
+    e_w = compliant_stacked_jacobian(
+        model, q, c, loads, names, row_pose, row_comp, noise.row_sigma(row_comp)
+    )
+    q_eval = model.check_q(q_eval_deg, where="q_eval")
+    eval_loads = model_loads(model, eval_payload_kg, q_eval.shape[0])
+    p = q_eval.shape[0]
+    j_rows = compliant_stacked_jacobian(
+        model, q_eval, c, eval_loads, names, np.repeat(np.arange(p), 3), np.tile(np.arange(3), p)
+    )
+    return predicted_rms_mm(e_w, j_rows.reshape(p, 3, len(names)))
 
 
 #: The problem class under its former private name (tests and older callers).
