@@ -312,9 +312,9 @@ def _payloads(payload_kg: Any, payload_com_mm: Any, n_meas: int) -> tuple[np.nda
                 f"expected shape ({n_meas}, 3), got {com.shape}",
                 field="measurements.payload_com_mm",
             )
-        bad = np.argwhere(~np.isfinite(com))
-        if bad.size:
-            i, j = (int(v) for v in bad[0])
+        where = np.argwhere(~np.isfinite(com))
+        if where.size:
+            i, j = (int(v) for v in where[0])
             raise MeasurementError(
                 f"expected a finite number, got {com[i, j]}",
                 field=f"measurements[{i}].payload_com_mm[{j}]",
