@@ -9,7 +9,15 @@
    fresh poses; efficiency = mean over draws / Cramér–Rao prediction² (CONVENTIONS.md, E at the
    real robot for the identified set). An efficient estimator gives 1; target ≤ 1.1.
 
-    python3 bench/estimation.py [--repeats 15] [--draws 200]
+3. Joint compliance (issue 16): PUMA-like robot (``puma560`` nominal → real, joint compliances
+   8, 12, 15, 20, 5, 10 µrad/(N·m)), 80 tracker positions, a 10 kg payload on half of them,
+   noise 0.02 mm, ``calibrate(..., compliance=True)``: median time, and the Monte-Carlo
+   efficiency at a 5 kg payload not used for fitting (mean squared TCP error over 300 fresh
+   poses / Cramér–Rao², at the real robot, geometric and compliance columns); beside it the
+   geometric-only calibration of the same data.
+
+    python3 bench/estimation.py [--repeats 15] [--draws 200] [--compliance-draws 100]
+        [--only compliance]
 
 ``calibrate`` runs BLAS single-threaded (``core.blas``): its matrices are small (≤ 360 × 42),
 and OpenBLAS threads only contend, badly so on a loaded 2-core machine (10–40× slower measured
@@ -28,13 +36,85 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from core.estimation import calibrate  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+from core.compliance import model_loads, robot_forward_kinematics  # noqa: E402
+from core.estimation import (
+    calibrate,  # noqa: E402
+    predicted_tcp_rms_mm,  # noqa: E402
+)
 from core.jacobian import error_propagation, pose_jacobian  # noqa: E402
 from core.kinematics import tcp_positions  # noqa: E402
 from core.measurements import Noise  # noqa: E402
 from core.observability import predicted_rms_mm  # noqa: E402
 from core.robot import load_example  # noqa: E402
 from core.simulation import simulate_measurements  # noqa: E402
+
+#: The simulated robot's joint compliances, µrad/(N·m) (issue 16: 5–20).
+COMPLIANCE = (8.0, 12.0, 15.0, 20.0, 5.0, 10.0)
+
+
+def _compliance(repeats: int, draws: int) -> None:
+    """Section 3 (module docstring)."""
+    nominal = load_example("puma560")
+    real0 = load_example("puma560", "real")
+    joints = tuple(replace(j, compliance=c) for j, c in zip(real0.joints, COMPLIANCE, strict=True))
+    real = replace(real0, joints=joints)
+    noise = Noise(position_mm=0.02)
+    limits = nominal.joint_limits_deg()
+    rng = np.random.default_rng(16)
+    q = rng.uniform(limits[:, 0], limits[:, 1], (80, 6))
+    payload = np.where(np.arange(80) % 2 == 0, 10.0, 0.0)
+    q_eval = rng.uniform(limits[:, 0], limits[:, 1], (300, 6))
+    eval_loads = model_loads(real, 5.0, q_eval.shape[0])
+    p_real = robot_forward_kinematics(real, q_eval, eval_loads)[:, :3, 3]
+    print("\n== joint compliance (puma560, 80 tracker positions, 10 kg on half, 0.02 mm) ==")
+    times, iters = [], []
+    for k in range(repeats):
+        ms = simulate_measurements(real, q, "position", noise, seed=30_000 + k, payload_kg=payload)
+        start = time.perf_counter()
+        res = calibrate(nominal, ms, noise=noise, compliance=True)
+        times.append(time.perf_counter() - start)
+        iters.append(res.iterations)
+    t = np.array(times)
+    print(
+        f"{'80 tracker positions, compliance=True':<44} L = {len(res.parameters):2d}  median "
+        f"{np.median(t) * 1e3:7.1f} ms  (min {t.min() * 1e3:6.1f}, max {t.max() * 1e3:6.1f})  "
+        f"Jacobian evaluations median {int(np.median(iters))}"
+    )
+    mse, mse_geo, names = [], [], None
+    start = time.perf_counter()
+    for k in range(draws):
+        ms = simulate_measurements(real, q, "position", noise, seed=40_000 + k, payload_kg=payload)
+        res = calibrate(nominal, ms, noise=noise, compliance=True)
+        geo = calibrate(nominal, ms, noise=noise)
+        if names is None:
+            names = res.parameters
+        elif res.parameters != names:
+            print(f"  note: draw {k} identified a different set ({len(res.parameters)} names)")
+        for model, out in ((res.model, mse), (geo.model, mse_geo)):
+            d = robot_forward_kinematics(model, q_eval, eval_loads)[:, :3, 3] - p_real
+            out.append(float(np.mean(np.sum(d**2, axis=1))))
+    elapsed = time.perf_counter() - start
+    ms0 = simulate_measurements(real, q, "position", None, payload_kg=payload)
+    pred = predicted_tcp_rms_mm(real, ms0, list(names), noise, q_eval, 5.0)
+    mse_arr = np.array(mse)
+    eff = float(mse_arr.mean() / pred**2)
+    se = float(mse_arr.std(ddof=1) / math.sqrt(len(mse_arr)) / pred**2)
+    n_c = sum(n.endswith(".compliance") for n in names)
+    print(
+        f"parameters L = {len(names)} ({n_c} compliances); "
+        f"Cramér–Rao RMS at 5 kg {pred * 1e3:.2f} µm"
+    )
+    rms_c, rms_g = math.sqrt(mse_arr.mean()), math.sqrt(float(np.mean(mse_geo)))
+    print(
+        f"RMS TCP error at 5 kg over {draws} draws: {rms_c * 1e3:.2f} µm with compliances, "
+        f"{rms_g * 1e3:.2f} µm geometric-only ({rms_g / rms_c:.1f}×)"
+    )
+    print(
+        f"efficiency mean(MSE) / CR² = {eff:.3f} ± {1.96 * se:.3f} (95 % CI); "
+        f"target <= 1.1: {'met' if eff <= 1.1 else 'NOT met'}  ({elapsed:.1f} s for the draws)"
+    )
 
 
 def _timing(nominal, real, q, kinds, noise, repeats, robust="none", label=""):
@@ -61,7 +141,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--draws", type=int, default=200)
+    parser.add_argument("--compliance-draws", type=int, default=100)
+    parser.add_argument("--only", choices=["compliance"], default=None)
     args = parser.parse_args()
+    if args.only == "compliance":
+        _compliance(args.repeats, args.compliance_draws)
+        return
     nominal, real = load_example("seed", "nominal"), load_example("seed", "real")
     noise = Noise(position_mm=0.02, orientation_deg=0.01)
     limits = nominal.joint_limits_deg()
@@ -105,6 +190,7 @@ def main() -> None:
         f"efficiency mean(MSE) / CR² = {eff:.3f} ± {1.96 * se:.3f} (95 % CI)"
     )
     print(f"target <= 1.1: {'met' if eff <= 1.1 else 'NOT met'}  ({elapsed:.1f} s for the draws)")
+    _compliance(args.repeats, args.compliance_draws)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,11 @@ with respect to ``q_i``). A step is kept only if it lowers the target's error (e
 The start is the nominal command when there is one (the correction is then small and the
 solution stays on the nominal command's branch), otherwise the best of several starts.
 
+Under a payload (``payload_kg``), a robot with joint compliances holds ``q + δq`` when
+commanded q (core.compliance): the error is that of the deflected TCP, and the Jacobian is
+taken at the deflected pose (it neglects ∂δq/∂q, of relative order c·τ ≈ 1e-3; a step is kept
+only if the true error falls, so the answer is exact to the tolerance).
+
 A target is ``reachable`` when the solution meets the tolerances, and ``within_limits`` when the
 angles (shifted by whole turns towards the start if that helps) lie within the joint limits.
 Nothing is clipped or hidden: the angles found are returned with both flags.
@@ -34,6 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.blas import single_threaded_blas
+from core.compliance import Loads, model_loads, robot_forward_kinematics, robot_q_deg
 from core.errors import CompensationError
 from core.frames import rotation_error_rad, transform_from_frame
 from core.jacobian import pose_jacobian
@@ -102,11 +108,23 @@ def _check_targets(targets: object) -> np.ndarray:
     return arr
 
 
+def _loads(model: RobotModel, payload: np.ndarray | None) -> Loads | None:
+    """The loads of the targets' payloads (None: rigid, or nothing carried)."""
+    if payload is None or not model.has_compliance or not np.any(payload > 0):
+        return None
+    return model_loads(model, payload, payload.shape[0])
+
+
 def _errors(
-    model: RobotModel, q: np.ndarray, p_t: np.ndarray, r_t: np.ndarray | None, scale: float
+    model: RobotModel,
+    q: np.ndarray,
+    p_t: np.ndarray,
+    r_t: np.ndarray | None,
+    scale: float,
+    payload: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weighted error (T, k), position error norm (mm), orientation error (rad, or NaN)."""
-    t = forward_kinematics(model, q)
+    t = robot_forward_kinematics(model, q, _loads(model, payload))
     e_pos = p_t - t[:, :3, 3]
     pos_norm = np.linalg.norm(e_pos, axis=1)
     if r_t is None:
@@ -123,13 +141,15 @@ def _solve(
     tol_mm: float,
     tol_rad: float,
     max_iterations: int,
+    payload: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Batched Levenberg–Marquardt on joint angles (rad inside); returns q (deg), errors, its."""
+    """Batched Levenberg–Marquardt on joint angles (rad inside); returns q (deg), errors, its.
+    ``payload`` (T,) kg per target deflects a compliant model (module docstring)."""
     names = [f"j{i}.theta" for i in range(1, model.n_joints + 1)]
     scale = _reach_mm(model)
     orientation = r_t is not None
     q = q0.copy()
-    e, pos, ori = _errors(model, q, p_t, r_t, scale)
+    e, pos, ori = _errors(model, q, p_t, r_t, scale, payload)
     cost = np.sum(e**2, axis=1)
     lam = np.full(q.shape[0], 1e-3)
     n = model.n_joints
@@ -146,7 +166,9 @@ def _solve(
             break
         iterations += 1
         idx = np.flatnonzero(active)
-        jac, _ = pose_jacobian(model, q[idx], names, orientation=orientation)
+        sub = None if payload is None else payload[idx]
+        q_held = robot_q_deg(model, q[idx], _loads(model, sub))
+        jac, _ = pose_jacobian(model, q_held, names, orientation=orientation)
         if orientation:
             jac[:, 3:] *= scale
         jtj = np.einsum("tki,tkj->tij", jac, jac)
@@ -160,7 +182,7 @@ def _solve(
         step = np.linalg.solve(a, jte[..., None])[..., 0]  # rad
         trial = q[idx] + np.degrees(step)
         e_t, pos_t, ori_t = _errors(
-            model, trial, p_t[idx], None if r_t is None else r_t[idx], scale
+            model, trial, p_t[idx], None if r_t is None else r_t[idx], scale, sub
         )
         cost_t = np.sum(e_t**2, axis=1)
         better = cost_t < cost[idx]
@@ -192,12 +214,13 @@ def _solve_path(
     tol_mm: float,
     tol_rad: float,
     max_iterations: int,
+    payload: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Follow targets interpolated from the start's frame to the target (position linearly,
     orientation along the rotation vector), each stage solved from the last: a large correction
     (e.g. a nominal frame several degrees from the calibrated model's) then does not fall into
     a local minimum of the error."""
-    t0 = forward_kinematics(model, q0)
+    t0 = robot_forward_kinematics(model, q0, _loads(model, payload))
     p0 = t0[:, :3, 3]
     dist = float(np.max(np.linalg.norm(p_t - p0, axis=1)))
     phi = None
@@ -227,6 +250,7 @@ def _solve_path(
             tol_mm if last else 1e3 * tol_mm,
             tol_rad if last else 1e3 * tol_rad,
             max_iterations,
+            payload,
         )
         total += its
     return q, pos, ori, total
@@ -253,6 +277,7 @@ def compensate(
     starts: int = DEFAULT_STARTS,
     seed: int | None = 0,
     match: str = "auto",
+    payload_kg: float | np.ndarray | None = None,
 ) -> CompensationResult:
     """Joint angles that make ``calibrated`` reach the targets (module docstring for the method).
 
@@ -272,6 +297,8 @@ def compensate(
     match : ``"pose"`` (position and orientation), ``"position"`` (TCP position only, e.g. for a
         model calibrated from position data, whose tool orientation is not identified) or
         ``"auto"``: position for (T, 3) targets, pose for frames and for nominal commands.
+    payload_kg : the payload at the targets (one number or T, kg, at the TCP): a calibrated
+        model with joint compliances is compensated for its deflection under it.
 
     Returns
     -------
@@ -293,6 +320,7 @@ def compensate(
             starts,
             seed,
             match,
+            payload_kg,
         )
 
 
@@ -307,6 +335,7 @@ def _compensate(
     starts: int,
     seed: int | None,
     match: str,
+    payload_kg: float | np.ndarray | None = None,
 ) -> CompensationResult:
     start_time = time.perf_counter()
     warnings: list[str] = []
@@ -368,12 +397,15 @@ def _compensate(
     if match == "position":
         r_t = None
     n_targets = p_t.shape[0]
+    payload = None
+    if payload_kg is not None:
+        payload = model_loads(calibrated, payload_kg, n_targets).mass_kg
     limits = calibrated.joint_limits_deg()
     tol_rad = math.radians(tolerance_deg)
 
     if q_cmd is not None:
         q, pos, ori, iterations = _solve_path(
-            calibrated, q_cmd, p_t, r_t, tolerance_mm, tol_rad, max_iterations
+            calibrated, q_cmd, p_t, r_t, tolerance_mm, tol_rad, max_iterations, payload
         )
         start = q_cmd
     else:
@@ -394,6 +426,7 @@ def _compensate(
             tolerance_mm,
             tol_rad,
             max_iterations,
+            None if payload is None else np.tile(payload, starts),
         )
         q_wrapped = _wrap_to_limits(q_all, q0, limits)
         in_lim = np.all((q_wrapped >= limits[:, 0]) & (q_wrapped <= limits[:, 1]), axis=1)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from core.compensation import CompensationError, compensate
+from core.compliance import model_loads, robot_forward_kinematics
 from core.estimation import calibrate
 from core.jacobian import error_propagation, pose_jacobian
-from core.kinematics import tcp_frames, tcp_positions
+from core.kinematics import forward_kinematics, tcp_frames, tcp_positions
 from core.measurements import Noise
 from core.observability import predicted_rms_mm
 from core.robot import Joint, load_example
@@ -171,3 +172,22 @@ def test_match_position_ignores_orientation_of_commands(calibrated):
         compensate(res.model, np.zeros((1, 3)), match="pose")
     with pytest.raises(CompensationError, match="match: expected"):
         compensate(res.model, np.zeros((1, 3)), match="both")
+
+
+def test_compliant_robot_is_compensated_for_its_sag_under_the_payload():
+    nominal = load_example("puma560")
+    real0 = load_example("puma560", "real")
+    real = replace(real0, joints=tuple(replace(j, compliance=15.0) for j in real0.joints))
+    limits = nominal.joint_limits_deg() * 0.5
+    q_cmd = np.random.default_rng(11).uniform(limits[:, 0], limits[:, 1], (6, 6))
+    target = forward_kinematics(nominal, q_cmd)[:, :3, 3]
+    payload = np.array([0.0, 5.0, 10.0, 10.0, 20.0, 20.0])
+    result = compensate(real, q_nominal_deg=q_cmd, nominal=nominal, payload_kg=payload)
+    assert result.status == "converged"
+    held = robot_forward_kinematics(real, result.q_deg, model_loads(real, payload, 6))
+    np.testing.assert_array_less(np.linalg.norm(held[:, :3, 3] - target, axis=1), 1e-3)
+    rigid = compensate(real, q_nominal_deg=q_cmd, nominal=nominal)
+    sag = robot_forward_kinematics(real, rigid.q_deg, model_loads(real, payload, 6))
+    # Ignoring the payload leaves the sag (> 0.1 mm at 10–20 kg); the unloaded pose is exact.
+    miss = np.linalg.norm(sag[:, :3, 3] - target, axis=1)
+    assert miss[0] < 1e-3 and np.all(miss[2:] > 0.1)
