@@ -4,6 +4,11 @@ Every candidate pose i with r_i measured rows (6, 3 or 1 by kind) contributes th
 (identified columns, whitened by noise when given) as the block ``U_i``. The identifiable
 parameters are computed over all candidates first (:func:`core.identifiability.identify`); the
 blocks are built and whitened once.
+
+Joint compliance (core.compliance): a candidate may carry a payload, or a list of K payloads it
+is to be measured with (its block then stacks the rows of each, K·r_i rows); with
+``compliance=True`` the ``j{i}.compliance`` columns (equation (3)) join the geometric ones, so
+that poses whose gravity torques make the compliances observable are chosen.
 """
 
 from __future__ import annotations
@@ -15,10 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.candidates import expand_kinds
+from core.compliance import compliant_stacked_jacobian, model_loads
 from core.errors import SelectionError
 from core.identifiability import identify
 from core.jacobian import error_propagation
-from core.measurements import Noise, rows_per_pose
+from core.measurements import Noise, row_layout, rows_per_pose
 from core.robot import RobotModel
 from core.selection.api import DEFAULT_SEED, SelectionResult, select_blocks
 
@@ -45,8 +51,14 @@ def pose_blocks(
     kinds: str | Sequence[str] = "position",
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
+    payload_kg: float | Sequence[float] | Sequence[Sequence[float]] | np.ndarray | None = None,
+    compliance: bool = False,
 ) -> PoseBlocks:
     """Validate the candidates once, build E, identify its columns and pack them as blocks.
+
+    ``payload_kg``: None, one number, one per candidate (N,), or K per candidate (N, K) (each
+    candidate measured under each of its K payloads); ``compliance``: add the compliance
+    columns (module docstring).
 
     Raises
     ------
@@ -69,14 +81,26 @@ def pose_blocks(
     names = (
         list(model.parameter_names())
         if parameters is None
-        else model.check_parameter_names(parameters)
+        else model.check_parameter_names(parameters, compliance=compliance)
     )
+    if compliance and not any(n.endswith(".compliance") for n in names):
+        names += model.compliance_names()
     if not names:
         raise SelectionError("expected at least one parameter name", field="parameters")
     if len(set(names)) != len(names):
         raise SelectionError("a parameter is listed twice", field="parameters")
-    ep = error_propagation(model, q, kinds_arr, names, noise)
-    idf = identify(ep.E, names)
+    payload = _payload_table(payload_kg, n)
+    if compliance and not np.any(payload > 0):
+        raise SelectionError(
+            "no candidate carries a payload: the compliances have no effect; give payload_kg",
+            field="compliance",
+        )
+    if payload.shape[1] == 1 and not (compliance or model.has_compliance):
+        ep = error_propagation(model, q, kinds_arr, names, noise)
+        E, row_cand = ep.E, ep.row_pose
+    else:
+        E, row_cand = _loaded_rows(model, q, kinds_arr, names, noise, payload)
+    idf = identify(E, names)
     if parameters is not None and idf.dependent:
         details = "; ".join(
             f"{d.name} (= combination of {', '.join(d.combination)})"
@@ -92,18 +116,70 @@ def pose_blocks(
     if idf.rank == 0:
         raise SelectionError("no parameter is identifiable from the candidates", field="parameters")
     cols = [names.index(p) for p in idf.identifiable]
-    E = ep.E[:, cols]
-    rows = rows_per_pose(kinds_arr)
+    E = E[:, cols]
+    rows = rows_per_pose(kinds_arr) * payload.shape[1]
     starts = np.cumsum(rows) - rows
-    offset = np.arange(E.shape[0]) - starts[ep.row_pose]
+    offset = np.arange(E.shape[0]) - starts[row_cand]
     U = np.zeros((n, int(rows.max()), len(cols)))
-    U[ep.row_pose, offset] = E
+    U[row_cand, offset] = E
     return PoseBlocks(
         U=U,
         parameters=tuple(idf.identifiable),
         unidentifiable=tuple(idf.unidentifiable),
         kinds=kinds_arr,
     )
+
+
+def _payload_table(payload_kg: object, n: int) -> np.ndarray:
+    """Payloads as an (N, K) table, kg (K = 1 for one payload per candidate)."""
+    if payload_kg is None:
+        return np.zeros((n, 1))
+    try:
+        table = np.asarray(payload_kg, dtype=float)
+    except (TypeError, ValueError):
+        raise SelectionError(
+            "expected numbers (kg): one, one per candidate, or a list per candidate",
+            field="payload_kg",
+        ) from None
+    if table.ndim == 0:
+        table = np.full((n, 1), float(table))
+    elif table.ndim == 1:
+        table = table[:, None]
+    if table.ndim != 2 or table.shape[0] != n or table.shape[1] == 0:
+        raise SelectionError(
+            f"expected one payload or one list of equal length per candidate ({n}), got shape "
+            f"{table.shape}",
+            field="payload_kg",
+        )
+    bad = np.argwhere(~np.isfinite(table) | (table < 0))
+    if bad.size:
+        i, k = (int(v) for v in bad[0])
+        raise SelectionError(
+            f"expected a finite mass ≥ 0 kg, got {table[i, k]}", field=f"candidates[{i}].payload_kg"
+        )
+    return table
+
+
+def _loaded_rows(
+    model: RobotModel,
+    q: np.ndarray,
+    kinds: np.ndarray,
+    names: list[str],
+    noise: Noise | None,
+    payload: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """E with each candidate repeated under each of its payloads (rows of one candidate
+    adjacent), and the candidate of each row."""
+    n, k = payload.shape
+    q_rep = np.repeat(q, k, axis=0)
+    kinds_rep = np.repeat(kinds, k)
+    loads = model_loads(model, payload.ravel(), n * k)
+    row_pose, row_comp = row_layout(kinds_rep)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    E = compliant_stacked_jacobian(
+        model, q_rep, model.compliance_rad(), loads, names, row_pose, row_comp, sigma
+    )
+    return E, row_pose // k
 
 
 def select_poses(
@@ -120,6 +196,8 @@ def select_poses(
     seed: int | None = DEFAULT_SEED,
     restarts: int | None = None,
     bound: bool | None = None,
+    payload_kg: float | Sequence[float] | Sequence[Sequence[float]] | np.ndarray | None = None,
+    compliance: bool = False,
 ) -> SelectionResult:
     """Choose ``count`` of the candidate poses that maximize the observability criterion.
 
@@ -135,6 +213,7 @@ def select_poses(
         sequence of N kinds (CONVENTIONS.md: pose 6 rows, position 3, x/y/z 1).
     count : M, poses to select (required ones included).
     parameters : names to identify (default: every geometric parameter the candidates identify).
+    payload_kg, compliance : candidates' payloads and the compliance columns (:func:`pose_blocks`).
     noise : row noise; when given, E is whitened and the indices are dimensionless.
     seed : None means the default seed :data:`~core.selection.api.DEFAULT_SEED`.
 
@@ -150,7 +229,7 @@ def select_poses(
     core.errors.ModelError
         malformed joint readings or unknown parameter names.
     """
-    blocks = pose_blocks(model, q_deg, kinds, parameters, noise)
+    blocks = pose_blocks(model, q_deg, kinds, parameters, noise, payload_kg, compliance)
     result = select_blocks(
         blocks.U,
         count,

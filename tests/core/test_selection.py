@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from core.candidates import expand_kinds, generate_candidates
+from core.compliance import compliance_error_propagation, model_loads
 from core.jacobian import error_propagation
 from core.measurements import Noise
 from core.observability import observability_indices
@@ -31,6 +32,7 @@ from core.selection import (
     select_poses,
     work_blocks,
 )
+from core.selection.poses import pose_blocks
 
 MODEL = load_example("seed")
 P8 = ["j2.theta", "j2.a", "j3.theta", "j3.d", "j4.d", "j5.d", "tool.x", "tool.z"]
@@ -457,3 +459,59 @@ def test_select_blocks_errors_are_typed_and_name_the_field():
         with pytest.raises(CoreSelectionError) as info:
             call()
         assert isinstance(info.value, InputError) and info.value.field == field, (field, info)
+
+
+# ---------------------------------------------------------------- joint compliance (issue 16)
+def _compliance_std(model, q, payload, names, noise):
+    """Cramér–Rao standard errors of ``names`` (rad/(N·m) for compliances) from poses q."""
+    geo = [n for n in names if not n.endswith(".compliance")]
+    comp = [n for n in names if n.endswith(".compliance")]
+    ep = compliance_error_propagation(
+        model,
+        q,
+        np.zeros(model.n_joints),
+        model_loads(model, payload, q.shape[0]),
+        "position",
+        geo,
+        comp,
+        noise,
+    )
+    return np.sqrt(np.diag(np.linalg.inv(ep.E.T @ ep.E)))[len(geo) :]
+
+
+def test_compliance_columns_make_the_selection_choose_informative_gravity_torques():
+    model = load_example("puma560")
+    noise = Noise(position_mm=0.02)
+    limits = model.joint_limits_deg()
+    q = np.random.default_rng(4).uniform(limits[:, 0], limits[:, 1], (120, 6))
+    payload = np.where(np.arange(120) % 2 == 0, 10.0, 0.0)
+    blocks = pose_blocks(model, q, "position", noise=noise, payload_kg=payload, compliance=True)
+    assert {"j2.compliance", "j3.compliance"} <= set(blocks.parameters)
+    assert "j1.compliance" in blocks.unidentifiable  # vertical first axis
+    with_c = select_poses(
+        model, q, "position", 40, noise=noise, payload_kg=payload, compliance=True, seed=0
+    )
+    geo = select_poses(model, q, "position", 40, noise=noise, payload_kg=payload, seed=0)
+    names = ["j2.compliance", "j3.compliance"] + [
+        n for n in with_c.parameters if not n.endswith(".compliance")
+    ]
+    std_c = _compliance_std(model, q[with_c.selected], payload[with_c.selected], names, noise)
+    std_g = _compliance_std(model, q[geo.selected], payload[geo.selected], names, noise)
+    assert np.all(std_c < std_g)  # the compliance-aware choice pins the compliances down better
+    assert np.mean(payload[with_c.selected] > 0) > np.mean(payload[geo.selected] > 0)
+
+
+def test_a_list_of_payloads_stacks_each_candidates_rows():
+    model = load_example("puma560")
+    q = np.random.default_rng(5).uniform(-90, 45, (30, 6))
+    two = pose_blocks(model, q, "position", payload_kg=[[0.0, 10.0]] * 30, compliance=True)
+    loaded = pose_blocks(model, q, "position", payload_kg=10.0, compliance=True)
+    assert two.U.shape[1] == 6 and two.parameters == loaded.parameters
+    # rows 3–5 of a candidate are its rows under 10 kg
+    np.testing.assert_allclose(two.U[:, 3:], loaded.U, rtol=1e-12, atol=1e-9)
+    with pytest.raises(SelectionError) as err:
+        pose_blocks(model, q, "position", payload_kg=-1.0, compliance=True)
+    assert err.value.field == "candidates[0].payload_kg"
+    with pytest.raises(SelectionError) as err:
+        pose_blocks(model, q, "position", compliance=True)
+    assert err.value.field == "compliance"
