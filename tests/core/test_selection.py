@@ -32,7 +32,6 @@ from core.selection import (
     select_poses,
     work_blocks,
 )
-from core.selection.poses import pose_blocks
 
 MODEL = load_example("seed")
 P8 = ["j2.theta", "j2.a", "j3.theta", "j3.d", "j4.d", "j5.d", "tool.x", "tool.z"]
