@@ -5,6 +5,7 @@ Used by ``POST /v1/observability`` and for the indices stored with a calibration
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,9 +21,19 @@ def observability(
     kinds: Sequence[str] | np.ndarray,
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
+    payload_kg: Any = None,
+    payload_com_mm: Any = None,
 ) -> ObservabilityResponse:
-    """``assess_poses`` of poses ``q_deg`` (N, n) degrees measured as ``kinds``, as the API's
-    :class:`ObservabilityResponse`."""
+    """``assess_poses`` of poses ``q_deg`` (N, n) degrees measured as ``kinds`` (under
+    ``payload_kg`` when given), as the API's :class:`ObservabilityResponse`."""
     return ObservabilityResponse.from_result(
-        assess_poses(model, q_deg, list(kinds), parameters, noise)
+        assess_poses(
+            model,
+            q_deg,
+            list(kinds),
+            parameters,
+            noise,
+            payload_kg=payload_kg,
+            payload_com_mm=payload_com_mm,
+        )
     )

@@ -82,12 +82,15 @@ def pose_arrays(
     return ids, q, kinds
 
 
-def parameter_names(model: RobotModel, names: Sequence[str] | None) -> list[str] | None:
-    """Validated parameter names (422 naming unknown ones), or None."""
+def parameter_names(
+    model: RobotModel, names: Sequence[str] | None, compliance: bool = False
+) -> list[str] | None:
+    """Validated parameter names (422 naming unknown ones), or None; ``j{i}.compliance`` only
+    with ``compliance``."""
     if names is None:
         return None
     with at("parameters"):
-        return model.check_parameter_names(names)
+        return model.check_parameter_names(names, compliance=compliance)
 
 
 def indices_out(indices: Indices) -> dict[str, float | None]:

@@ -9,13 +9,21 @@ depend on the units and on the scaling.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from core.compliance import (
+    compliance_error_propagation,
+    compliant_stacked_jacobian,
+    is_compliance,
+    model_loads,
+)
 from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
 from core.jacobian import error_propagation, pose_jacobian
@@ -174,6 +182,8 @@ def assess_poses(
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
     eval_q_deg: np.ndarray | None = None,
+    payload_kg: Any = None,
+    payload_com_mm: Any = None,
 ) -> PoseAssessment:
     """Identifiable parameters, indices and predicted accuracy of measuring ``q_deg`` as ``kinds``.
 
@@ -186,14 +196,40 @@ def assess_poses(
         default every geometric parameter, minus those these poses cannot identify.
     noise : row noise; whitens E and enables the Cramér–Rao prediction.
     eval_q_deg : poses (P, n) over which to predict the RMS error; default the measured poses.
+    payload_kg, payload_com_mm : the payload at each pose (core.compliance.check_loads); with
+        ``j{i}.compliance`` among ``parameters`` (or a compliant model) E has the compliance
+        columns and the prediction is at the measured payloads (unloaded at ``eval_q_deg``).
     """
     start = time.perf_counter()
     names = (
-        model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
+        model.parameter_names()
+        if parameters is None
+        else model.check_parameter_names(parameters, compliance=True)
     )
     if not names:
         raise InputError("expected at least one parameter name", field="parameters")
-    ep = error_propagation(model, q_deg, kinds, names, noise)
+    compliant = any(is_compliance(n) for n in names) or (
+        model.has_compliance and payload_kg is not None
+    )
+    q_checked = model.check_q(q_deg)
+    if compliant:
+        loads = model_loads(
+            model, 0.0 if payload_kg is None else payload_kg, q_checked.shape[0], payload_com_mm
+        )
+        ep = compliance_error_propagation(
+            model,
+            q_checked,
+            model.compliance_rad(),
+            loads,
+            kinds,
+            [n for n in names if not is_compliance(n)],
+            [n for n in names if is_compliance(n)],
+            noise,
+        )
+        order = {n: k for k, n in enumerate(ep.parameters)}
+        ep = dataclasses.replace(ep, E=ep.E[:, [order[n] for n in names]], parameters=tuple(names))
+    else:
+        ep = error_propagation(model, q_checked, kinds, names, noise)
     ident = identify(ep.E, names)
     if parameters is not None and ident.unidentifiable:
         raise IdentifiabilityError(ident, "parameters")
@@ -205,7 +241,20 @@ def assess_poses(
     predicted = None
     if noise is not None and indices.O3 > 0:
         q_eval = model.check_q(q_deg if eval_q_deg is None else eval_q_deg, "eval_q")
-        J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
+        if compliant:
+            p = q_eval.shape[0]
+            eval_loads = loads if eval_q_deg is None else model_loads(model, 0.0, p)
+            J_eval = compliant_stacked_jacobian(
+                model,
+                q_eval,
+                model.compliance_rad(),
+                eval_loads,
+                list(ident.identifiable),
+                np.repeat(np.arange(p), 3),
+                np.tile(np.arange(3), p),
+            ).reshape(p, 3, len(ident.identifiable))
+        else:
+            J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
         predicted = predicted_rms_mm(E, J_eval)
     return PoseAssessment(
         indices=indices,

@@ -138,14 +138,13 @@ class Joint:
             ) from None
 
     def to_dict(self) -> dict[str, float | None]:
-        """Joint fields in degrees and mm; limits only when set; compliance only when not 0."""
+        """Joint fields in degrees and mm, compliance in µrad/(N·m); limits only when set."""
         out: dict[str, float | None] = {k: getattr(self, k) for k in JOINT_FIELDS}
         if self.min is not None:
             out["min"] = self.min
         if self.max is not None:
             out["max"] = self.max
-        if self.compliance != 0.0:
-            out[COMPLIANCE_FIELD] = self.compliance
+        out[COMPLIANCE_FIELD] = self.compliance
         return out
 
 

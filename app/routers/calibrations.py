@@ -53,6 +53,7 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    compliance: bool = False
 
 
 def measurement_set(
@@ -63,7 +64,12 @@ def measurement_set(
     ids = unique_ids([m.id for m in items], where, "measurement")
     with at():
         ms = MeasurementSet.from_lists(
-            [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
+            [m.q for m in items],
+            [m.measure for m in items],
+            [m.value for m in items],
+            where,
+            payload_kg=[m.payload_kg for m in items],
+            payload_com_mm=[m.payload_com_mm for m in items],
         )
     return ms, ids
 
@@ -78,15 +84,19 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
         robust=job.robust,
         validation=job.validation,
         max_iterations=job.max_iterations,
+        compliance=job.compliance,
     )
     analysis, note = None, None
+    meas = job.measurements
     try:
         analysis = observability(
             result.model,
-            job.measurements.q_deg,
-            job.measurements.kinds,
+            meas.q_deg,
+            meas.kinds,
             list(result.parameters),
             job.noise,
+            payload_kg=meas.payload_kg if meas.has_payload else None,
+            payload_com_mm=meas.payload_com_mm if meas.has_payload else None,
         )
     except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
@@ -149,11 +159,12 @@ async def create_calibration(
         measurements=ms,
         ids=ids,
         validation=validation,
-        parameters=parameter_names(model, body.parameters),
+        parameters=parameter_names(model, body.parameters, body.compliance),
         noise=core_noise(body.noise),
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        compliance=body.compliance,
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -174,7 +185,8 @@ async def create_calibration_csv(
             description="Measurements as CSV (UTF-8), header"
             " 'q1,...,qn,measure,value1,...,value6' (core.measurement_io): joint readings in"
             " degrees; value1 the coordinate for x/y/z, value1..3 x, y, z mm for 'position',"
-            " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty."
+            " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty;"
+            " optional 'payload_kg' (kg carried at that measurement, for 'compliance')."
             " Measurement ids are the row indices '0', '1', ..."
         ),
     ],
@@ -199,6 +211,10 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    compliance: Annotated[
+        bool,
+        Form(description="Also estimate the joint compliances (needs a 'payload_kg' column)."),
+    ] = False,
 ) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
@@ -231,11 +247,12 @@ async def create_calibration_csv(
         measurements=ms,
         ids=ids,
         validation=None,
-        parameters=parameter_names(model, names),
+        parameters=parameter_names(model, names, compliance),
         noise=core_noise(noise),
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        compliance=compliance,
     )
     request = {
         "robot_id": robot_id,
@@ -245,6 +262,7 @@ async def create_calibration_csv(
         "robust": robust,
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
+        "compliance": compliance,
     }
     return await run_job(job, request, store, runner)
 

@@ -74,5 +74,6 @@ async def compensate_targets(
             nominal=nominal,
             tolerance_mm=body.tolerance_mm,
             max_iterations=body.max_iterations,
+            payload_kg=None if body.payload_kg is None else np.asarray(body.payload_kg, float),
         )
     return CompensationResponse.from_result(result)

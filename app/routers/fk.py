@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter
 
 from app.body import offloaded_body
@@ -10,9 +12,16 @@ from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import at
 from app.schemas.common import Frame
 from app.schemas.fk import FKRequest, FKResponse
-from core.kinematics import tcp_frames
+from core.compliance import model_loads, robot_forward_kinematics
+from core.frames import frame_from_transform
+from core.robot import RobotModel
 
 router = APIRouter(prefix="/v1/fk", tags=["kinematics"])
+
+
+def _frames(model: RobotModel, q: Any, loads: Any) -> Any:
+    """TCP frames (mm, degrees) of the robot, deflected under ``loads`` by its compliances."""
+    return frame_from_transform(robot_forward_kinematics(model, q, loads))
 
 
 @router.post("", response_model=FKResponse, summary="TCP frames for joint readings")
@@ -26,7 +35,10 @@ async def forward(
     check_joint_counts(model, body.q, ("body", "q"), None)
     with at("q"):
         q = model.check_q(body.q)
-    frames = await runner.run("fk", tcp_frames, model, q)
+    payload = body.payload_kg
+    with at():
+        loads = None if payload is None else model_loads(model, payload, q.shape[0])
+    frames = await runner.run("fk", _frames, model, q, loads)
     keys = ("x", "y", "z", "rx", "ry", "rz")
     return FKResponse(
         frames=[Frame(**dict(zip(keys, row, strict=True))) for row in frames.tolist()]

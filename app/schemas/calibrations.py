@@ -73,6 +73,16 @@ class Measurement(Strict):
         description="Measured TCP value in the base frame: a number (mm) for x/y/z; [x, y, z] mm"
         " for 'position'; [x, y, z mm, rx, ry, rz degrees] for 'pose'.",
     )
+    payload_kg: Number | None = Field(
+        None, ge=0, description="Payload carried at this measurement, kg (default 0)."
+    )
+    payload_com_mm: list[Number] | None = Field(
+        None,
+        min_length=3,
+        max_length=3,
+        description="The payload's centre of mass in the tool frame [x, y, z] mm (default the"
+        " TCP).",
+    )
 
 
 class CalibrationRequest(RobotRef):
@@ -92,18 +102,25 @@ class CalibrationRequest(RobotRef):
         None, description="Held-out measurements; gives 'validation_rms_mm'."
     )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
+    compliance: bool = Field(
+        False,
+        description="Also estimate the joint compliances j{i}.compliance (µrad per N·m) the"
+        " measurements identify; needs measurements with 'payload_kg'.",
+    )
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."
     )
 
 
 class Estimate(BaseModel):
-    """One estimated parameter (mm, or degrees for angles)."""
+    """One estimated parameter (mm, degrees for angles, µrad/(N·m) for compliances)."""
 
-    name: str = Field(description="Parameter name, e.g. 'j2.a'.")
-    nominal: float = Field(description="Nominal value, mm or degrees.")
-    estimate: float = Field(description="Estimated value, mm or degrees.")
-    std: float | None = Field(description="Standard error, mm or degrees (null if undefined).")
+    name: str = Field(description="Parameter name, e.g. 'j2.a' or 'j2.compliance'.")
+    nominal: float = Field(description="Nominal value, mm, degrees or µrad/(N·m).")
+    estimate: float = Field(description="Estimated value, mm, degrees or µrad/(N·m).")
+    std: float | None = Field(
+        description="Standard error, mm, degrees or µrad/(N·m) (null if undefined)."
+    )
 
 
 class Residual(BaseModel):

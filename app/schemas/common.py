@@ -17,6 +17,8 @@ from core.vocabulary import Convention, Criterion, Measure, Method, RobustLoss  
 #: A finite JSON number (NaN, ±∞, strings and booleans are refused with a 422 naming the field).
 #: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
+#: A payload mass, kg: finite and ≥ 0 (a negative or NaN payload is a 422 naming the field).
+PayloadKg = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1e6)]
 #: What an id of a stored item may be (also the pattern of form fields holding one).
 IDENTIFIER_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 Identifier = Annotated[
@@ -85,6 +87,11 @@ class Joint(Strict):
     beta: Number = Field(0.0, description="Hayati twist β about y, degrees (0 in mdh).")
     min: Number | None = Field(None, description="Lower joint limit, degrees (default −180).")
     max: Number | None = Field(None, description="Upper joint limit, degrees (default 180).")
+    compliance: Number = Field(
+        0.0,
+        description="Joint compliance, µrad per N·m of gravity torque (default 0: rigid); the"
+        " joint turns by compliance·τ under a payload (CONVENTIONS.md).",
+    )
 
 
 class Robot(Strict):
@@ -102,6 +109,14 @@ class Robot(Strict):
     )
     base: Frame = Field(default_factory=Frame, description="Base frame in the measurement frame.")
     tool: Frame = Field(default_factory=Frame, description="TCP frame in the last link frame.")
+    gravity: list[Number] | None = Field(
+        None,
+        exclude_if=lambda value: value is None,  # absent, not null, for floor-mounted robots
+        min_length=3,
+        max_length=3,
+        description="Direction of gravity in the base frame (any nonzero vector; default"
+        " [0, 0, -1], floor mount); for wall or ceiling mounts with joint compliance.",
+    )
 
 
 class RobotRef(Strict):

@@ -8,7 +8,16 @@ import numpy as np
 from pydantic import BaseModel, Field, model_validator
 
 from app.responses import floats
-from app.schemas.common import EXAMPLE_Q, Frame, Identifier, Number, Robot, RobotRef, with_example
+from app.schemas.common import (
+    EXAMPLE_Q,
+    Frame,
+    Identifier,
+    Number,
+    PayloadKg,
+    Robot,
+    RobotRef,
+    with_example,
+)
 from core.compensation import CompensationResult
 
 
@@ -48,6 +57,11 @@ class CompensationRequest(RobotRef):
         1e-3, gt=0, le=1e3, allow_inf_nan=False, strict=True, description="Residual accepted, mm."
     )
     max_iterations: int = Field(50, ge=1, le=1000, description="Newton iterations per target.")
+    payload_kg: PayloadKg | list[PayloadKg] | None = Field(
+        None,
+        description="Payload at the TCP, kg: one number, or one per target. A robot with joint"
+        " compliances (j{i}.compliance) is then deflected by its weight (CONVENTIONS.md).",
+    )
 
     @model_validator(mode="after")
     def _one_target_kind(self) -> CompensationRequest:

@@ -6,7 +6,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
-from app.schemas.common import EXAMPLE_Q, Frame, Number, RobotRef, with_example
+from app.schemas.common import EXAMPLE_Q, Frame, Number, PayloadKg, RobotRef, with_example
 
 
 def _example() -> dict[str, Any]:
@@ -20,6 +20,11 @@ class FKRequest(RobotRef):
 
     q: list[list[Number]] = Field(
         min_length=1, description="Joint readings, degrees: one list of n per pose."
+    )
+    payload_kg: PayloadKg | list[PayloadKg] | None = Field(
+        None,
+        description="Payload at the TCP, kg: one number, or one per q. A robot with joint"
+        " compliances (j{i}.compliance) is then deflected by its weight (CONVENTIONS.md).",
     )
 
 

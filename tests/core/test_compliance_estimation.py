@@ -141,4 +141,5 @@ def test_robot_keeps_compliance_and_gravity_through_its_dict():
     moved = back.with_parameters(names, np.array([3e-6, 431.0]))
     assert moved.joints[1].compliance == pytest.approx(3.0)
     np.testing.assert_allclose(moved.parameter_vector(names), [3e-6, 431.0])
-    assert "compliance" not in load_example("puma560").to_dict()["joints"][0]
+    assert load_example("puma560").to_dict()["joints"][0]["compliance"] == 0.0
+    assert "gravity" not in load_example("puma560").to_dict()
