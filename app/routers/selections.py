@@ -56,7 +56,8 @@ async def create_selection(
             ("body", "required"),
             f"{len(required)} required candidates do not fit in count ({body.count})",
         )
-    names = parameter_names(model, body.parameters)
+    names = parameter_names(model, body.parameters, body.compliance)
+    payload = _payload_table(body)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
     with at():
         result = await runner.run(
@@ -73,6 +74,8 @@ async def create_selection(
             noise=core_noise(body.noise),
             time_limit_s=limit,
             seed=DEFAULT_SEED if body.seed is None else body.seed,
+            payload_kg=payload,
+            compliance=body.compliance,
         )
     response = SelectionResponse.from_result(
         result, ids, id=new_id(), created_at=datetime.now(UTC).isoformat()
@@ -81,6 +84,23 @@ async def create_selection(
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     await in_thread(store.put_result, "selection", response.id, request, out)
     return out
+
+
+def _payload_table(body: SelectionRequest) -> list[list[float]] | None:
+    """The candidates' payloads as one list of K per candidate (None: no payload given); a
+    candidate without one carries 0 kg (K times)."""
+    given = [c.payload_kg for c in body.candidates]
+    if all(p is None for p in given):
+        return None
+    rows = [None if p is None else [p] if isinstance(p, float | int) else list(p) for p in given]
+    k = max(len(row) for row in rows if row is not None)
+    for i, row in enumerate(rows):
+        if row is not None and len(row) != k:
+            raise InputError(
+                ("body", "candidates", i, "payload_kg"),
+                f"expected {k} payload(s), as the other candidates, got {len(row)}",
+            )
+    return [[0.0] * k if row is None else row for row in rows]
 
 
 @router.get("", response_model=StoredList, summary="List stored selections")

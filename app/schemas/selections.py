@@ -12,6 +12,7 @@ from app.schemas.common import (
     Indices,
     Noise,
     Parameters,
+    PayloadKg,
     Pose,
     PoseId,
     RobotRef,
@@ -39,12 +40,23 @@ def _example() -> dict[str, Any]:
     }
 
 
+class Candidate(Pose):
+    """A candidate pose, optionally with the payload(s) it is to be measured with."""
+
+    payload_kg: PayloadKg | list[PayloadKg] | None = Field(
+        None,
+        description="Payload at the TCP while measuring, kg (default 0), or a list of payloads"
+        " to measure this pose with each (the same length for every candidate): with"
+        " 'compliance', poses with informative gravity torques are chosen.",
+    )
+
+
 class SelectionRequest(RobotRef):
     """Candidate poses, how many to measure, and the optimality criterion."""
 
     model_config = with_example(_example)
 
-    candidates: list[Pose] = Field(min_length=1, description="The candidate poses (degrees).")
+    candidates: list[Candidate] = Field(min_length=1, description="The candidate poses (degrees).")
     count: int = Field(ge=1, description="Number of poses to select (M).")
     criterion: Criterion = Field(
         "D", description="'D' maximizes logdet (= O1 for fixed M), 'E' σ_L (O3), 'A' trace of C⁻¹."
@@ -58,6 +70,11 @@ class SelectionRequest(RobotRef):
     )
     parameters: Parameters
     noise: Noise | None = Field(None, description="Measurement noise (whitens E; mm, degrees).")
+    compliance: bool = Field(
+        False,
+        description="Include the joint compliances j{i}.compliance in the criterion (needs"
+        " candidates with 'payload_kg').",
+    )
     time_limit_s: float | None = Field(
         None,
         gt=0,

@@ -140,3 +140,28 @@ def test_compensation_takes_the_payload(client: TestClient) -> None:
     np.testing.assert_allclose(held, tcp_positions(nominal, q), atol=2e-3)
     r = client.post("/v1/compensation", json={**body, "payload_kg": [1.0, -1.0, 0.0]})
     assert r.status_code == 422
+
+
+def test_selection_with_payloads_and_compliance(client: TestClient) -> None:
+    model = load_example("puma560")
+    limits = model.joint_limits_deg()
+    q = np.random.default_rng(2).uniform(limits[:, 0], limits[:, 1], (60, 6))
+    candidates = [{"id": f"c{i}", "q": q[i].tolist(), "payload_kg": [0.0, 10.0]} for i in range(60)]
+    body = {
+        "robot": model.to_dict(),
+        "candidates": candidates,
+        "count": 20,
+        "compliance": True,
+        "noise": {"position_mm": 0.02},
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert "j2.compliance" in out["parameters"] and "j1.compliance" in out["unidentifiable"]
+    ragged = [dict(candidates[0], payload_kg=[10.0]), *candidates[1:]]
+    r = client.post("/v1/selections", json={**body, "candidates": ragged})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "candidates", 0, "payload_kg"]
+    bare = [{k: v for k, v in c.items() if k != "payload_kg"} for c in candidates]
+    r = client.post("/v1/selections", json={**body, "candidates": bare})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "compliance"
