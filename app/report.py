@@ -190,6 +190,30 @@ def _kpis(cal: Mapping[str, Any]) -> str:
     return f'<div class="kpi">{"".join(items)}</div>' if items else ""
 
 
+def _compliance_section(cal: Mapping[str, Any]) -> str:
+    """Joint compliances estimated (µrad per N·m, ± 1σ) and those the data cannot identify."""
+    est = [
+        e
+        for e in cal.get("estimates") or []
+        if isinstance(e, Mapping) and str(e.get("name", "")).endswith(".compliance")
+    ]
+    missing = [str(n) for n in cal.get("unidentifiable") or [] if str(n).endswith(".compliance")]
+    if not est and not missing:
+        return ""
+    rows = [
+        [_e(str(e["name"])), _fmt(_num(e.get("estimate"))), _fmt(_num(e.get("std")))] for e in est
+    ]
+    out = [
+        "<h2>Joint compliance</h2>",
+        "<p>Deflection δq = c·τ under the payloads' gravity torques (docs/conventions.md);"
+        " c in µrad per N·m.</p>",
+        _table(["joint", "compliance (µrad/(N·m))", "std"], rows),
+    ]
+    if missing:
+        out.append(f"<p>Not identifiable from these measurements: {_e(', '.join(missing))}.</p>")
+    return "".join(out)
+
+
 def _estimates_section(cal: Mapping[str, Any]) -> str:
     est = cal.get("estimates")
     if not isinstance(est, list) or not est:
@@ -200,11 +224,12 @@ def _estimates_section(cal: Mapping[str, Any]) -> str:
             continue
         name = str(e["name"])
         nom, val, sd = _num(e.get("nominal")), _num(e.get("estimate")), _num(e.get("std"))
-        unit = "deg" if _is_angle(name) else "mm"
+        compliance = name.endswith(".compliance")
+        unit = "µrad/(N·m)" if compliance else "deg" if _is_angle(name) else "mm"
         d = None if nom is None or val is None else val - nom
         ratio = None if d is None or sd is None or sd == 0 else abs(d) / sd
         rows.append([_e(name), _e(unit), _fmt(nom), _fmt(val), _fmt(d), _fmt(sd), _fmt(ratio, 3)])
-        if d is not None:
+        if d is not None and not compliance:  # the figure's axes are mm and degrees
             names.append(name)
             delta.append(d)
             std.append(math.nan if sd is None else sd)
@@ -369,6 +394,7 @@ def render_calibration_report(calibration: Mapping[str, Any]) -> str:
     parts += [
         _residuals_section(cal),
         _estimates_section(cal),
+        _compliance_section(cal),
         _indices_section(cal),
         _unidentifiable_section(cal),
         "<footer>Observa calibration report. Units: mm and degrees. Figures are embedded; the "

@@ -92,7 +92,8 @@ def test_calibration_estimates_compliances_and_the_robot_keeps_them(client: Test
     )
     assert stored.status_code == 200
     report = client.get(f"/v1/calibrations/{out['id']}/report")
-    assert report.status_code == 200 and "j2.compliance" in report.text
+    assert report.status_code == 200 and "Joint compliance" in report.text
+    assert "j1.compliance" in report.text and "µrad/(N·m)" in report.text
     geometric = client.post("/v1/calibrations", json={**body, "compliance": False})
     assert geometric.json()["rms_after_mm"] > 5 * out["rms_after_mm"]
 
