@@ -67,6 +67,10 @@ class CalibrationProblem:
             self.names += nominal.compliance_names()
         self.index = {name: k for k, name in enumerate(self.names)}
         self.values0 = nominal.parameter_vector(self.names)
+        # τ of the last parameter values: least squares asks for the residuals and then the
+        # Jacobian at the same point, and τ costs two chain walks.
+        self._torques: tuple[bytes, np.ndarray] | None = None
+
         row_pose, row_comp = row_layout(meas.kinds)
         self.row_pose, self.row_comp = row_pose, row_comp
         self.sigma = noise.row_sigma(row_comp)
@@ -86,6 +90,14 @@ class CalibrationProblem:
         self.ori_comp = row_comp[self.ori_rows] - 3
         self.n_rows = row_pose.size
 
+    def torques(self, values: np.ndarray) -> np.ndarray:
+        """Gravity torques (N, n) N·m of the model with parameter ``values`` (payloads given)."""
+        key = values.tobytes()
+        if self._torques is None or self._torques[0] != key:
+            assert self.loads is not None  # only called with payloads
+            self._torques = (key, gravity_torques(self.model_for(values), self.q_deg, self.loads))
+        return self._torques[1]
+
     def candidate_names(self, model: RobotModel) -> list[str]:
         """The names the identifiable set is chosen from: geometric, and the compliances when
         they are estimated."""
@@ -101,8 +113,7 @@ class CalibrationProblem:
         q_rad = self.q_rad
         if self.loads is not None and np.any(values[self.n_chain :]):
             # The arm holds q + c·τ(q), τ from the current geometry (core.compliance (1)–(2)).
-            tau = gravity_torques(self.model_for(values), self.q_deg, self.loads)
-            q_rad = q_rad + values[self.n_chain :] * tau
+            q_rad = q_rad + values[self.n_chain :] * self.torques(values)
         walk = walk_chain(self.chain, values[: self.n_chain], q_rad)
         out = np.empty(self.n_rows)
         out[self.pos_rows] = walk.origin[self.pos_comp, self.pos_pose] - self.pos_value
@@ -137,6 +148,7 @@ class CalibrationProblem:
                 self.row_pose,
                 self.row_comp,
                 self.sigma,
+                self.torques(model.parameter_vector(self.names)),
             )
         if any(is_compliance(n) for n in names):  # no payload: no torque, no effect
             out = np.zeros((self.n_rows, len(names)), order="F")

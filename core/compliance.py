@@ -374,13 +374,15 @@ def compliant_stacked_jacobian(
     row_pose: np.ndarray,
     row_comp: np.ndarray,
     sigma: np.ndarray | None = None,
+    torques: np.ndarray | None = None,
 ) -> np.ndarray:
     """E (m, L) of the deflected model for checked inputs, columns in ``names`` order: a
     geometric name's column at the deflected pose q + δq, a ``j{i}.compliance`` column by
     equation (3) (per rad/(N·m)); rows as :func:`core.jacobian.stacked_jacobian` (whitened by
-    ``sigma`` when given). Geometric columns neglect ∂τ/∂geometry (relative order c·τ)."""
+    ``sigma`` when given; ``torques``: τ (N, n) already computed for this model and these
+    loads). Geometric columns neglect ∂τ/∂geometry (relative order c·τ)."""
     names = list(names)
-    tau = gravity_torques(model, q_deg, loads)
+    tau = gravity_torques(model, q_deg, loads) if torques is None else torques
     q_defl = q_deg + np.degrees(deflection_rad(compliance, tau))
     readings = _reading_names(model)
     joint_of = {n: int(n.split(".")[0][1:]) - 1 for n in names if is_compliance(n)}
