@@ -9,7 +9,6 @@ depend on the units and on the scaling.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -19,15 +18,14 @@ from typing import Any
 import numpy as np
 
 from core.compliance import (
-    compliance_error_propagation,
     compliant_stacked_jacobian,
     is_compliance,
     model_loads,
 )
 from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
-from core.jacobian import error_propagation, pose_jacobian
-from core.measurements import Noise
+from core.jacobian import pose_blocks, stacked_jacobian
+from core.measurements import Noise, check_kinds, row_layout
 from core.robot import RobotModel
 from core.vocabulary import Outcome
 
@@ -208,40 +206,36 @@ def assess_poses(
     )
     if not names:
         raise InputError("expected at least one parameter name", field="parameters")
+    q = model.check_q(q_deg)
+    kinds_arr = check_kinds(kinds, q.shape[0])
+    row_pose, row_comp = row_layout(kinds_arr)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
     compliant = any(is_compliance(n) for n in names) or (
         model.has_compliance and payload_kg is not None
     )
-    q_checked = model.check_q(q_deg)
+    loads = None
     if compliant:
         loads = model_loads(
-            model, 0.0 if payload_kg is None else payload_kg, q_checked.shape[0], payload_com_mm
+            model, 0.0 if payload_kg is None else payload_kg, q.shape[0], payload_com_mm
         )
-        ep = compliance_error_propagation(
-            model,
-            q_checked,
-            model.compliance_rad(),
-            loads,
-            kinds,
-            [n for n in names if not is_compliance(n)],
-            [n for n in names if is_compliance(n)],
-            noise,
+        E_all = compliant_stacked_jacobian(
+            model, q, model.compliance_rad(), loads, names, row_pose, row_comp, sigma
         )
-        order = {n: k for k, n in enumerate(ep.parameters)}
-        ep = dataclasses.replace(ep, E=ep.E[:, [order[n] for n in names]], parameters=tuple(names))
     else:
-        ep = error_propagation(model, q_checked, kinds, names, noise)
-    ident = identify(ep.E, names)
+        E_all, _ = stacked_jacobian(model, q, names, row_pose, row_comp, sigma)
+    n_poses = int(q.shape[0])
+    ident = identify(E_all, names)
     if parameters is not None and ident.unidentifiable:
         raise IdentifiabilityError(ident, "parameters")
     if not ident.identifiable:
         raise IdentifiabilityError(ident, "poses")
     column = {n: i for i, n in enumerate(names)}
-    E = ep.E[:, [column[n] for n in ident.identifiable]]
-    indices = observability_indices(E, ep.n_poses)
+    E = E_all[:, [column[n] for n in ident.identifiable]]
+    indices = observability_indices(E, n_poses)
     predicted = None
     if noise is not None and indices.O3 > 0:
-        q_eval = model.check_q(q_deg if eval_q_deg is None else eval_q_deg, "eval_q")
-        if compliant:
+        q_eval = q if eval_q_deg is None else model.check_q(eval_q_deg, "eval_q")
+        if loads is not None:
             p = q_eval.shape[0]
             eval_loads = loads if eval_q_deg is None else model_loads(model, 0.0, p)
             J_eval = compliant_stacked_jacobian(
@@ -254,18 +248,18 @@ def assess_poses(
                 np.tile(np.arange(3), p),
             ).reshape(p, 3, len(ident.identifiable))
         else:
-            J_eval = pose_jacobian(model, q_eval, ident.identifiable, orientation=False)[0]
+            J_eval = pose_blocks(model, q_eval, ident.identifiable, orientation=False)[0]
         predicted = predicted_rms_mm(E, J_eval)
     return PoseAssessment(
         indices=indices,
         parameters=ident.identifiable,
         identifiability=ident,
         predicted_rms_mm=predicted,
-        n_poses=ep.n_poses,
+        n_poses=n_poses,
         n_rows=int(E.shape[0]),
         status="converged",
         message=(
-            f"{len(ident.identifiable)} of {len(names)} parameters identified by {ep.n_poses}"
+            f"{len(ident.identifiable)} of {len(names)} parameters identified by {n_poses}"
             f" poses ({E.shape[0]} rows)"
         ),
         elapsed_s=time.perf_counter() - start,
