@@ -143,3 +143,22 @@ def test_robot_keeps_compliance_and_gravity_through_its_dict():
     np.testing.assert_allclose(moved.parameter_vector(names), [3e-6, 431.0])
     assert load_example("puma560").to_dict()["joints"][0]["compliance"] == 0.0
     assert "gravity" not in load_example("puma560").to_dict()
+
+
+def test_robust_fit_and_validation_measurements_carry_the_payload(case):
+    nominal, real, meas, q_val, with_c, without = case
+    val = simulate(real, q_val[:60], "position", NOISE, seed=9, payload_kg=VALIDATION_KG)
+    huber = calibrate(
+        nominal,
+        meas,
+        noise=NOISE,
+        compliance=True,
+        robust="huber",
+        validation=val.measurements,
+    )
+    assert huber.converged and not huber.outliers
+    e2 = {e.name: e for e in huber.estimates}["j2.compliance"]
+    assert abs(e2.estimate - TRUE_COMPLIANCE[1]) <= 3 * e2.std
+    # Validation residuals include the noise (√3·0.02 mm per position) and the deflection.
+    geo = calibrate(nominal, meas, noise=NOISE, validation=val.measurements)
+    assert huber.validation_rms_mm < 0.05 < geo.validation_rms_mm
