@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -96,7 +97,7 @@ def pose_blocks(
             field="compliance",
         )
     if payload.shape[1] == 1 and not (compliance or model.has_compliance):
-        ep = error_propagation(model, q, kinds_arr, names, noise)
+        ep = error_propagation(model, q, cast(Sequence[str], kinds_arr), names, noise)
         E, row_cand = ep.E, ep.row_pose
     else:
         E, row_cand = _loaded_rows(model, q, kinds_arr, names, noise, payload)
