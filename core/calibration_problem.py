@@ -94,7 +94,8 @@ class CalibrationProblem:
         """Gravity torques (N, n) N·m of the model with parameter ``values`` (payloads given)."""
         key = values.tobytes()
         if self._torques is None or self._torques[0] != key:
-            assert self.loads is not None  # only called with payloads
+            if self.loads is None:  # a defect of ours: torques are asked only with payloads
+                raise RuntimeError("gravity torques asked of measurements without payloads")
             self._torques = (key, gravity_torques(self.model_for(values), self.q_deg, self.loads))
         return self._torques[1]
 
