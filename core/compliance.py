@@ -18,7 +18,10 @@ commanded q, not at the deflected pose (the change of τ over δq ≈ 1 mrad is 
 Error propagation (exact for the model (2)): ``∂p/∂c_i = ∂p/∂q_i(q + δq) · τ_i(q)``          (3)
 — joint i's column of the TCP Jacobian (position rows mm/rad, and for a ``pose`` its angular
 column, the joint axis) times its torque, stacked per measurement kind like
-:func:`core.jacobian.error_propagation`. Compliance is defined for revolute joints only.
+:func:`core.jacobian.error_propagation`. Every convention (DH family, URDF) is served through
+the one chain's joint columns (:func:`core.jacobian.joint_jacobian`). Compliance is defined for
+revolute joints only: a prismatic joint has none (its generalized force, the weight along its
+axis in N, is still reported by :func:`gravity_torques`).
 
 Units: mm and degrees at the interfaces, radians and rad/(N·m) inside; torques in N·m.
 """
@@ -33,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from core.errors import MeasurementError, ModelError
-from core.jacobian import ErrorPropagation, pose_jacobian, stacked_jacobian
+from core.jacobian import ErrorPropagation, joint_jacobian, stacked_jacobian
 from core.kinematics import forward_kinematics
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise, check_kinds, row_layout
@@ -56,12 +59,7 @@ def compliance_names(model: RobotModel) -> list[str]:
 
 def _revolute(model: RobotModel) -> list[int]:
     """Indices of the revolute joints (a prismatic joint has no compliance here)."""
-    return [i for i, j in enumerate(model.joints) if getattr(j, "type", "revolute") == "revolute"]
-
-
-def _reading_names(model: RobotModel) -> list[str]:
-    """The parameter whose column is joint i's reading column (``theta`` adds to q_i)."""
-    return [f"j{i + 1}.theta" for i in range(model.n_joints)]
+    return [i for i, j in enumerate(model.joints) if not j.prismatic]
 
 
 def _vector3(value: Any, field: str, error: type[ModelError | MeasurementError]) -> np.ndarray:
@@ -288,10 +286,12 @@ def point_jacobian(
 
     Returns
     -------
-    array, shape (N, 3, n); columns of joints beyond ``link`` are zero.
+    array, shape (N, 3, n); columns of joints beyond ``link`` are zero (mm/mm for a prismatic
+    joint).
 
     From the frame's own Jacobian (core.jacobian, joint columns: ``∂p/∂q_j`` and the joint's
-    angular column ``ω_j``): the point ``p + R·d`` has columns ``∂p/∂q_j + ω_j × (R·d)``.
+    angular column ``ω_j``, zero for a prismatic joint): the point ``p + R·d`` has columns
+    ``∂p/∂q_j + ω_j × (R·d)``.
     """
     q = model.check_q(q_deg)
     n = model.n_joints
@@ -302,7 +302,7 @@ def point_jacobian(
             raise ModelError(f"expected a link in 1..{n}, got {link}", "links.link")
         body = replace(model, joints=model.joints[:link], tool=Frame())
     k = body.n_joints
-    blocks, _ = pose_jacobian(body, q[:, :k], _reading_names(body), orientation=True)
+    blocks, _ = joint_jacobian(body, q[:, :k], orientation=True)
     rot = forward_kinematics(body, q[:, :k])[:, :3, :3]
     d = np.broadcast_to(np.asarray(point_mm, dtype=float), (q.shape[0], 3))
     r = np.einsum("nij,nj->ni", rot, d)  # the point's offset from the frame, base frame, mm
@@ -316,7 +316,8 @@ def gravity_torques(model: RobotModel, q_deg: np.ndarray, loads: Loads) -> np.nd
     """Joint torques of the payload's (and links') weight, equation (1), N·m, shape (N, n).
 
     Positive τ_i turns joint i in its positive sense (it is the generalized force of the weight
-    on q_i: τ_i = ∂(F·p)/∂q_i, the negative gradient of the potential energy).
+    on q_i: τ_i = ∂(F·p)/∂q_i, the negative gradient of the potential energy); for a prismatic
+    joint it is the weight's force along the axis, N.
     """
     q = model.check_q(q_deg)
     if loads.n_poses != q.shape[0]:
@@ -324,16 +325,18 @@ def gravity_torques(model: RobotModel, q_deg: np.ndarray, loads: Loads) -> np.nd
             f"expected {q.shape[0]} payloads (one per pose), got {loads.n_poses}", "payload_kg"
         )
     tau = np.zeros(q.shape)
-    force_dir = GRAVITY_M_S2 * loads.gravity / MM_PER_M  # N per kg, per (mm → m)
+    force_dir = GRAVITY_M_S2 * loads.gravity  # N per kg
+    # Columns are mm/rad (revolute: → m/rad) or mm/mm (prismatic: dimensionless).
+    per_column = np.where(model.prismatic(), 1.0, 1.0 / MM_PER_M)
     if np.any(loads.mass_kg > 0):
         j_point = point_jacobian(model, q, loads.com_mm)
-        tau += loads.mass_kg[:, None] * np.einsum("nij,i->nj", j_point, force_dir)
+        tau += loads.mass_kg[:, None] * np.einsum("nij,i->nj", j_point, force_dir) * per_column
     for m in loads.links:
         if m.link > model.n_joints:
             raise ModelError(f"expected a link in 1..{model.n_joints}, got {m.link}", "links.link")
         if m.mass_kg > 0:
             j_point = point_jacobian(model, q, np.array(m.com_mm), link=m.link)
-            tau += m.mass_kg * np.einsum("nij,i->nj", j_point, force_dir)
+            tau += m.mass_kg * np.einsum("nij,i->nj", j_point, force_dir) * per_column
     return tau
 
 
@@ -350,7 +353,8 @@ def deflected_q_deg(
     c = check_compliance(model, compliance)
     if not np.any(c) or not loads.any_weight:
         return q
-    return q + np.degrees(deflection_rad(c, gravity_torques(model, q, loads)))
+    # rad → degrees (δq of a prismatic joint is 0: it has no compliance)
+    return q + deflection_rad(c, gravity_torques(model, q, loads)) / model.joint_scale()
 
 
 def deflected_forward_kinematics(
@@ -383,21 +387,22 @@ def compliant_stacked_jacobian(
     loads). Geometric columns neglect ∂τ/∂geometry (relative order c·τ)."""
     names = list(names)
     tau = gravity_torques(model, q_deg, loads) if torques is None else torques
-    q_defl = q_deg + np.degrees(deflection_rad(compliance, tau))
-    readings = _reading_names(model)
-    joint_of = {n: int(n.split(".")[0][1:]) - 1 for n in names if is_compliance(n)}
-    # One walk for all: a joint's reading column may also be a requested geometric one (theta).
-    union = [n for n in names if not is_compliance(n)]
-    union += [r for r in (readings[j] for j in joint_of.values()) if r not in union]
-    at = {n: k for k, n in enumerate(union)}
-    e_u, _ = stacked_jacobian(model, q_defl, union, row_pose, row_comp, sigma)
+    q_defl = q_deg + deflection_rad(compliance, tau) / model.joint_scale()
+    geometric = [k for k, n in enumerate(names) if not is_compliance(n)]
+    joint_of = {k: int(n.split(".")[0][1:]) - 1 for k, n in enumerate(names) if is_compliance(n)}
     out = np.empty((row_pose.size, len(names)), order="F")
-    for k, name in enumerate(names):
-        if name in joint_of:
-            j = joint_of[name]
-            out[:, k] = e_u[:, at[readings[j]]] * tau[row_pose, j]
-        else:
-            out[:, k] = e_u[:, at[name]]
+    if geometric:
+        e_g, _ = stacked_jacobian(
+            model, q_defl, [names[k] for k in geometric], row_pose, row_comp, sigma
+        )
+        out[:, geometric] = e_g
+    if joint_of:
+        blocks, _ = joint_jacobian(model, q_defl, orientation=bool(np.any(row_comp >= 3)))
+        joints = list(joint_of.values())
+        cols = blocks[row_pose, row_comp][:, joints] * tau[row_pose][:, joints]
+        if sigma is not None:
+            cols /= sigma[:, None]
+        out[:, list(joint_of)] = cols
     return out
 
 

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -46,28 +48,33 @@ def _random_loads(model, n, seed, with_links=False):
 def test_compliance_columns_equal_finite_differences_of_the_deflected_fk(model, seed, kinds):
     q = joint_readings(model, 4, seed)
     loads = _random_loads(model, 4, seed, with_links=bool(seed % 2))
-    c = np.random.default_rng(seed + 1).uniform(0, 2 * TYPICAL_C, model.n_joints)
+    revolute = np.flatnonzero(~model.prismatic())
+    c = np.zeros(model.n_joints)  # prismatic joints have no compliance
+    c[revolute] = np.random.default_rng(seed + 1).uniform(0, 2 * TYPICAL_C, revolute.size)
     ep = compliance_error_propagation(model, q, c, loads, kinds, parameters=[])
+    assert ep.parameters == tuple(f"j{i + 1}.compliance" for i in revolute)
     assert ep.parameters == tuple(compliance_names(model))
     h = 1e-8
-    num = np.zeros((4, 6, model.n_joints))
-    for i in range(model.n_joints):
+    num = np.zeros((4, 6, revolute.size))
+    for col, i in enumerate(revolute):
         cp, cm = c.copy(), c.copy()
         cp[i] += h
         cm[i] -= h
         tp = deflected_forward_kinematics(model, q, cp, loads)
         tm = deflected_forward_kinematics(model, q, cm, loads)
-        num[:, :3, i] = (tp[:, :3, 3] - tm[:, :3, 3]) / (2 * h)
-        num[:, 3:, i] = rotation_error_rad(tp[:, :3, :3], tm[:, :3, :3]) / (2 * h)
+        num[:, :3, col] = (tp[:, :3, 3] - tm[:, :3, 3]) / (2 * h)
+        num[:, 3:, col] = rotation_error_rad(tp[:, :3, :3], tm[:, :3, :3]) / (2 * h)
     expected = np.vstack([num[p, list(KIND_ROWS[k])] for p, k in enumerate(kinds)])
-    scale = max(1.0, float(np.abs(expected).max()))
-    assert np.abs(ep.E - expected).max() / scale < 1e-5
+    assert ep.E.shape == expected.shape
+    scale = max(1.0, float(np.abs(expected).max(initial=0.0)))
+    assert np.abs(ep.E - expected).max(initial=0.0) / scale < 1e-5
 
 
 @settings(max_examples=40, deadline=None)
 @given(models(), st.integers(0, 2**31))
 def test_gravity_torques_are_the_gradient_of_the_weights_work(model, seed):
-    """τ_i = ∂(Σ F·p)/∂q_i, by central differences of forward kinematics of each loaded point."""
+    """τ_i = ∂(Σ F·p)/∂q_i, by central differences of forward kinematics of each loaded point
+    (N·m per rad for a revolute joint, N per mm of a prismatic one)."""
     n = 3
     q = joint_readings(model, n, seed)
     loads = _random_loads(model, n, seed, with_links=True)
@@ -79,19 +86,22 @@ def test_gravity_torques_are_the_gradient_of_the_weights_work(model, seed):
         payload = t[:, :3, 3] + np.einsum("nij,nj->ni", t[:, :3, :3], loads.com_mm)
         total = loads.mass_kg * (payload @ force)
         for m in loads.links:
-            body = RobotModel("b", model.convention, model.joints[: m.link], model.base, Frame())
+            body = replace(model, joints=model.joints[: m.link], tool=Frame())
             tb = forward_kinematics(body, q_deg[:, : m.link])
             point = tb[:, :3, 3] + tb[:, :3, :3] @ np.array(m.com_mm)
             total = total + m.mass_kg * (point @ force)
-        return total / 1000.0  # N·mm → N·m
+        return total  # N·mm
 
-    h = 1e-6  # degrees
+    h = 1e-6  # degrees, or mm
     num = np.zeros_like(tau)
     for i in range(model.n_joints):
         qp, qm = q.copy(), q.copy()
         qp[:, i] += h
         qm[:, i] -= h
-        num[:, i] = (work(qp) - work(qm)) / (2 * np.radians(h))
+        if model.joints[i].prismatic:  # N·mm per mm: N
+            num[:, i] = (work(qp) - work(qm)) / (2 * h)
+        else:  # N·mm per rad → N·m
+            num[:, i] = (work(qp) - work(qm)) / (2 * np.radians(h)) / 1000.0
     assert np.abs(tau - num).max() / max(1.0, float(np.abs(tau).max())) < 1e-6
 
 
