@@ -14,6 +14,7 @@ from app.schemas.common import Frame
 from app.schemas.fk import FKRequest, FKResponse
 from core.compliance import model_loads, robot_forward_kinematics
 from core.frames import frame_from_transform
+from core.kinematics import tcp_frames
 from core.robot import RobotModel
 
 router = APIRouter(prefix="/v1/fk", tags=["kinematics"])
@@ -35,10 +36,12 @@ async def forward(
     check_joint_counts(model, body.q, ("body", "q"), None)
     with at("q"):
         q = model.check_q(body.q)
-    payload = body.payload_kg
-    with at():
-        loads = None if payload is None else model_loads(model, payload, q.shape[0])
-    frames = await runner.run("fk", _frames, model, q, loads)
+    if body.payload_kg is None:
+        frames = await runner.run("fk", tcp_frames, model, q)
+    else:
+        with at():
+            loads = model_loads(model, body.payload_kg, q.shape[0])
+        frames = await runner.run("fk", _frames, model, q, loads)
     keys = ("x", "y", "z", "rx", "ry", "rz")
     return FKResponse(
         frames=[Frame(**dict(zip(keys, row, strict=True))) for row in frames.tolist()]
