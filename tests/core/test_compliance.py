@@ -92,9 +92,11 @@ def test_gravity_torques_are_the_gradient_of_the_weights_work(model, seed):
             total = total + m.mass_kg * (point @ force)
         return total  # N·mm
 
-    h = 1e-6  # degrees, or mm
     num = np.zeros_like(tau)
     for i in range(model.n_joints):
+        # F·p is linear in a prismatic reading (any step is exact); 1e-4° balances rounding
+        # against truncation for a revolute one.
+        h = 1.0 if model.joints[i].prismatic else 1e-4
         qp, qm = q.copy(), q.copy()
         qp[:, i] += h
         qm[:, i] -= h
