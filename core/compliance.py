@@ -501,3 +501,25 @@ def robot_forward_kinematics(
     """TCP transforms of the robot under ``loads``, ``T(q + δq)`` with its own compliances,
     shape (N, 4, 4), mm; the rigid FK when it has none."""
     return forward_kinematics(model, robot_q_deg(model, q_deg, loads))
+
+
+def measurement_jacobian(
+    model: RobotModel,
+    measurements: MeasurementSet,
+    names: Sequence[str],
+    noise: Noise | None = None,
+) -> np.ndarray:
+    """E (m, L) of ``measurements`` for ``names`` (geometric and ``j{i}.compliance``), under
+    their payloads when the names or the model call for it, whitened by ``noise`` when given
+    (:func:`compliant_stacked_jacobian`; rigid: :func:`core.jacobian.stacked_jacobian`)."""
+    q = model.check_q(measurements.q_deg)
+    row_pose, row_comp = row_layout(measurements.kinds)
+    sigma = None if noise is None else noise.row_sigma(row_comp)
+    names = list(names)
+    if measurements.has_payload and (model.has_compliance or any(map(is_compliance, names))):
+        loads = measurement_loads(model, measurements)
+        return compliant_stacked_jacobian(
+            model, q, model.compliance_rad(), loads, names, row_pose, row_comp, sigma
+        )
+    checked = model.check_parameter_names(names)
+    return stacked_jacobian(model, q, checked, row_pose, row_comp, sigma)[0]

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Path, Query, UploadFile
 from fastapi.responses import HTMLResponse
 
@@ -32,7 +33,9 @@ from core.estimation import CalibrationResult, calibrate
 from core.measurement_io import parse_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
+from core.model_selection import Criterion
 from core.robot import RobotModel
+from core.validation import holdout_mask
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 
@@ -53,7 +56,19 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    holdout: float | None = None
+    folds: int | None = None
+    seed: int = 0
+    criterion: Criterion = "bic"
+    drop: bool = False
     compliance: bool = False
+
+    def fitted(self) -> np.ndarray:
+        """Indices of the measurements the core fits (all but a holdout part)."""
+        n = len(self.ids)
+        if self.holdout is None:
+            return np.arange(n)
+        return np.flatnonzero(~holdout_mask(n, self.holdout, self.seed))
 
 
 def measurement_set(
@@ -84,19 +99,24 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
         robust=job.robust,
         validation=job.validation,
         max_iterations=job.max_iterations,
+        criterion=job.criterion,
+        drop=job.drop,
+        holdout=job.holdout,
+        folds=None if job.validation is not None or job.holdout is not None else job.folds,
+        seed=job.seed,
         compliance=job.compliance,
     )
     analysis, note = None, None
-    meas = job.measurements
+    fitted = job.measurements.subset(job.fitted())
     try:
         analysis = observability(
             result.model,
-            meas.q_deg,
-            meas.kinds,
+            fitted.q_deg,
+            fitted.kinds,
             list(result.parameters),
             job.noise,
-            payload_kg=meas.payload_kg if meas.has_payload else None,
-            payload_com_mm=meas.payload_com_mm if meas.has_payload else None,
+            payload_kg=fitted.payload_kg if fitted.has_payload else None,
+            payload_com_mm=fitted.payload_com_mm if fitted.has_payload else None,
         )
     except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
@@ -123,8 +143,8 @@ async def run_job(
         robot_id=robot_id,
         nominal=job.nominal,
         nominal_robot_id=job.nominal_robot_id,
-        ids=job.ids,
-        kinds=[str(k) for k in job.measurements.kinds],
+        ids=[job.ids[i] for i in job.fitted()],  # a holdout part is not fitted
+        kinds=[str(job.measurements.kinds[i]) for i in job.fitted()],
         robust=job.robust,
         analysis=analysis,
         notes=() if note is None else (note,),
@@ -164,6 +184,11 @@ async def create_calibration(
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        holdout=body.holdout,
+        folds=body.folds,
+        seed=body.seed,
+        criterion=body.criterion,
+        drop=body.drop,
         compliance=body.compliance,
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
@@ -211,6 +236,14 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    holdout: Annotated[
+        float | None,
+        Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
+    ] = None,
+    folds: Annotated[
+        int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
+    ] = 5,
+    seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
     compliance: Annotated[
         bool,
         Form(description="Also estimate the joint compliances (needs a 'payload_kg' column)."),
@@ -252,6 +285,9 @@ async def create_calibration_csv(
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        holdout=holdout,
+        folds=folds,
+        seed=seed,
         compliance=compliance,
     )
     request = {
@@ -262,6 +298,9 @@ async def create_calibration_csv(
         "robust": robust,
         "noise": None if noise is None else noise.model_dump(),
         "max_iterations": max_iterations,
+        "holdout": holdout,
+        "folds": folds,
+        "seed": seed,
         "compliance": compliance,
     }
     return await run_job(job, request, store, runner)
