@@ -19,10 +19,10 @@
 
 4. Joint compliance (issue 16): PUMA-like robot (``puma560`` nominal → real, joint compliances
    8, 12, 15, 20, 5, 10 µrad/(N·m)), 80 tracker positions, a 10 kg payload on half of them,
-   noise 0.02 mm, ``calibrate(..., compliance=True)``: median time, and the Monte-Carlo
-   efficiency at a 5 kg payload not used for fitting (mean squared TCP error over 300 fresh
-   poses / Cramér–Rao², at the real robot, geometric and compliance columns); beside it the
-   geometric-only calibration of the same data.
+   noise 0.02 mm, ``calibrate(..., compliance=True, assess=False)``: median time of the fit,
+   and the Monte-Carlo efficiency at a 5 kg payload not used for fitting (mean squared TCP
+   error over 300 fresh poses / Cramér–Rao², at the real robot, geometric and compliance
+   columns); beside it the geometric-only calibration of the same data.
 
     python3 bench/estimation.py [--repeats 15] [--draws 200] [--seeds 8]
         [--compliance-draws 100] [--only compliance]
@@ -81,7 +81,7 @@ def _compliance(repeats: int, draws: int) -> None:
     for k in range(repeats):
         ms = simulate_measurements(real, q, "position", noise, seed=30_000 + k, payload_kg=payload)
         start = time.perf_counter()
-        res = calibrate(nominal, ms, noise=noise, compliance=True)
+        res = calibrate(nominal, ms, noise=noise, compliance=True, assess=False)
         times.append(time.perf_counter() - start)
         iters.append(res.iterations)
     t = np.array(times)
@@ -94,8 +94,8 @@ def _compliance(repeats: int, draws: int) -> None:
     start = time.perf_counter()
     for k in range(draws):
         ms = simulate_measurements(real, q, "position", noise, seed=40_000 + k, payload_kg=payload)
-        res = calibrate(nominal, ms, noise=noise, compliance=True)
-        geo = calibrate(nominal, ms, noise=noise)
+        res = calibrate(nominal, ms, noise=noise, compliance=True, assess=False)
+        geo = calibrate(nominal, ms, noise=noise, assess=False)
         if names is None:
             names = res.parameters
         elif res.parameters != names:
