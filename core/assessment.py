@@ -103,10 +103,12 @@ def refit_fixed(
 
     def fit(subset: MeasurementSet) -> RobotModel:
         prob = CalibrationProblem(nominal, subset, weights)
-        base = start.parameter_vector(prob.chain.names)
-        cols = [prob.index[n] for n in names]
-        out = least_squares_fit(prob, list(names), base[cols], base, "linear", 1.0, max_iterations)
-        return prob.model_for(prob.values_for(list(names), out.theta, base))
+        base = start.parameter_vector(prob.names)  # compliances too, under payloads
+        # a subset without payloads carries no compliance parameter (they have no effect)
+        fitted = [n for n in names if n in prob.index]
+        cols = [prob.index[n] for n in fitted]
+        out = least_squares_fit(prob, fitted, base[cols], base, "linear", 1.0, max_iterations)
+        return prob.model_for(prob.values_for(fitted, out.theta, base))
 
     return fit
 

@@ -16,7 +16,10 @@ Format
   ``value1 … valueK`` (K ≤ 6)
       the measured value in mm and degrees: ``x``/``y``/``z`` fill ``value1`` (the one
       coordinate), ``position`` fills ``value1..3`` (x, y, z), ``pose`` fills ``value1..6``
-      (x, y, z, rx, ry, rz in the frame convention). Cells a kind does not use stay empty.
+      (x, y, z, rx, ry, rz in the frame convention). Cells a kind does not use stay empty;
+  ``payload_kg`` (optional)
+      the payload carried at that measurement, kg (≥ 0; an empty cell is 0), for joint
+      compliance (core.compliance; its centre of mass is the TCP).
 
   Example::
 
@@ -73,6 +76,10 @@ class MeasurementFileError(MeasurementError):
         return (type(self), (self.detail, self.line, self.column))
 
 
+#: The optional payload column's header.
+PAYLOAD_COLUMN = "payload_kg"
+
+
 @dataclass(frozen=True)
 class MeasurementTable:
     """The rows of a measurement file or plan, with their ids and file lines.
@@ -84,6 +91,8 @@ class MeasurementTable:
     q_deg : array, shape (N, n), joint readings in degrees.
     kinds : array, shape (N,), the measurement kinds.
     values : array, shape (N, 6), mm / degrees, NaN where a cell is empty or unused.
+    payload_kg : array, shape (N,), the payload carried at each row, kg (0 without the
+        ``payload_kg`` column or where its cell is empty).
     """
 
     ids: tuple[str, ...]
@@ -91,25 +100,34 @@ class MeasurementTable:
     q_deg: np.ndarray
     kinds: np.ndarray
     values: np.ndarray
+    payload_kg: np.ndarray
 
     def measurement_set(self) -> MeasurementSet:
         """The rows as a :class:`MeasurementSet` (every value a kind uses must be present)."""
-        return MeasurementSet(self.q_deg, self.kinds, self.values)
+        return MeasurementSet(self.q_deg, self.kinds, self.values, self.payload_kg)
 
 
-def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int], int | None]:
-    """Column indices of q1..qn, measure, value1..valueK and id (None without one)."""
+def _header(
+    cells: list[str], line: int
+) -> tuple[list[int], int, list[int], int | None, int | None]:
+    """Column indices of q1..qn, measure, value1..valueK, id and payload_kg (None without)."""
     names = [c.strip().lower() for c in cells]
     q_cols: dict[int, int] = {}
     v_cols: dict[int, int] = {}
     measure = None
     id_col = None
+    payload = None
     for col, name in enumerate(names):
         shown = cells[col].strip()
         if name == "id":
             if id_col is not None:
                 raise MeasurementFileError("the column appears twice", line, shown)
             id_col = col
+            continue
+        if name == PAYLOAD_COLUMN:
+            if payload is not None:
+                raise MeasurementFileError("the column appears twice", line, shown)
+            payload = col
             continue
         if (m := _Q.match(name)) is not None:
             slot, target = int(m.group(1)), q_cols
@@ -122,7 +140,9 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int], int
             continue
         else:
             raise MeasurementFileError(
-                "unknown column; expected id, q1..qn, measure, value1..value6", line, shown
+                "unknown column; expected id, q1..qn, measure, value1..value6, payload_kg",
+                line,
+                shown,
             )
         if slot in target:
             raise MeasurementFileError("the column appears twice", line, shown)
@@ -150,6 +170,7 @@ def _header(cells: list[str], line: int) -> tuple[list[int], int, list[int], int
         measure,
         [v_cols[i] for i in sorted(v_cols)],
         id_col,
+        payload,
     )
 
 
@@ -200,13 +221,14 @@ def _parse(text: str, require_values: bool) -> MeasurementTable:
     delimiter = ";" if ("," not in header_text and ";" in header_text) else ","
     rows = list(csv.reader([ln for _, ln in numbered], delimiter=delimiter))
     header = [c for c in rows[0]]
-    q_cols, m_col, v_cols, id_col = _header(header, header_line)
+    q_cols, m_col, v_cols, id_col, p_col = _header(header, header_line)
     names = [h.strip() for h in header]
     if len(numbered) == 1:
         raise MeasurementFileError("the file has a header but no measurements", header_line)
     n_meas = len(numbered) - 1
     q = np.empty((n_meas, len(q_cols)))
     values = np.full((n_meas, 6), np.nan)
+    payload = np.zeros(n_meas)
     kinds = []
     ids: list[str] = []
     seen: dict[str, int] = {}
@@ -259,6 +281,12 @@ def _parse(text: str, require_values: bool) -> MeasurementTable:
                     line,
                     names[col],
                 )
+        if p_col is not None and cells[p_col] != "":
+            payload[r] = _number(cells[p_col], line, names[p_col])
+            if payload[r] < 0:
+                raise MeasurementFileError(
+                    f"expected a mass ≥ 0 kg, got {cells[p_col]!r}", line, names[p_col]
+                )
         kinds.append(kind)
     return MeasurementTable(
         ids=tuple(ids),
@@ -266,15 +294,17 @@ def _parse(text: str, require_values: bool) -> MeasurementTable:
         q_deg=q,
         kinds=np.array(kinds),
         values=values,
+        payload_kg=payload,
     )
 
 
-def _columns(n_joints: int, with_ids: bool) -> list[str]:
+def _columns(n_joints: int, with_ids: bool, with_payload: bool = False) -> list[str]:
     return (
         (["id"] if with_ids else [])
         + [f"q{i}" for i in range(1, n_joints + 1)]
         + ["measure"]
         + [f"value{i}" for i in range(1, 7)]
+        + ([PAYLOAD_COLUMN] if with_payload else [])
     )
 
 
@@ -290,12 +320,15 @@ def _check_ids(ids: Sequence[str] | None, n_rows: int) -> list[str] | None:
 
 
 def format_measurements_csv(measurements: MeasurementSet, ids: Sequence[str] | None = None) -> str:
-    """CSV text of ``measurements`` (header ``[id,]q1..qn,measure,value1..value6``), exact round
-    trip; with ``ids`` (one per measurement) the ``id`` column comes first."""
+    """CSV text of ``measurements`` (header ``[id,]q1..qn,measure,value1..value6[,payload_kg]``),
+    exact round trip; with ``ids`` (one per measurement) the ``id`` column comes first, and
+    ``payload_kg`` comes last when some measurement carries a payload."""
     names = _check_ids(ids, measurements.n_measurements)
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(_columns(measurements.n_joints, names is not None))
+    with_payload = measurements.has_payload
+    writer.writerow(_columns(measurements.n_joints, names is not None, with_payload))
+    payload = measurements.payload_kg
     for i in range(measurements.n_measurements):
         vals = measurements.value_list(i)
         writer.writerow(
@@ -304,6 +337,7 @@ def format_measurements_csv(measurements: MeasurementSet, ids: Sequence[str] | N
             + [str(measurements.kinds[i])]
             + [repr(v) for v in vals]
             + [""] * (6 - len(vals))
+            + ([repr(float(payload[i]))] if with_payload and payload is not None else [])
         )
     return out.getvalue()
 

@@ -13,9 +13,15 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from core.compliance import (
+    compliant_stacked_jacobian,
+    is_compliance,
+    model_loads,
+)
 from core.errors import IdentifiabilityInputError, InputError
 from core.identifiability import Identifiability, IdentifiabilityError, identify
 from core.jacobian import pose_blocks, stacked_jacobian
@@ -174,6 +180,8 @@ def assess_poses(
     parameters: Sequence[str] | None = None,
     noise: Noise | None = None,
     eval_q_deg: np.ndarray | None = None,
+    payload_kg: Any = None,
+    payload_com_mm: Any = None,
 ) -> PoseAssessment:
     """Identifiable parameters, indices and predicted accuracy of measuring ``q_deg`` as ``kinds``.
 
@@ -186,10 +194,15 @@ def assess_poses(
         default every geometric parameter, minus those these poses cannot identify.
     noise : row noise; whitens E and enables the Cramér–Rao prediction.
     eval_q_deg : poses (P, n) over which to predict the RMS error; default the measured poses.
+    payload_kg, payload_com_mm : the payload at each pose (core.compliance.check_loads); with
+        ``j{i}.compliance`` among ``parameters`` (or a compliant model) E has the compliance
+        columns and the prediction is at the measured payloads (unloaded at ``eval_q_deg``).
     """
     start = time.perf_counter()
     names = (
-        model.parameter_names() if parameters is None else model.check_parameter_names(parameters)
+        model.parameter_names()
+        if parameters is None
+        else model.check_parameter_names(parameters, compliance=True)
     )
     if not names:
         raise InputError("expected at least one parameter name", field="parameters")
@@ -197,7 +210,19 @@ def assess_poses(
     kinds_arr = check_kinds(kinds, q.shape[0])
     row_pose, row_comp = row_layout(kinds_arr)
     sigma = None if noise is None else noise.row_sigma(row_comp)
-    E_all, _ = stacked_jacobian(model, q, names, row_pose, row_comp, sigma)
+    compliant = any(is_compliance(n) for n in names) or (
+        model.has_compliance and payload_kg is not None
+    )
+    loads = None
+    if compliant:
+        loads = model_loads(
+            model, 0.0 if payload_kg is None else payload_kg, q.shape[0], payload_com_mm
+        )
+        E_all = compliant_stacked_jacobian(
+            model, q, model.compliance_rad(), loads, names, row_pose, row_comp, sigma
+        )
+    else:
+        E_all, _ = stacked_jacobian(model, q, names, row_pose, row_comp, sigma)
     n_poses = int(q.shape[0])
     ident = identify(E_all, names)
     if parameters is not None and ident.unidentifiable:
@@ -210,7 +235,20 @@ def assess_poses(
     predicted = None
     if noise is not None and indices.O3 > 0:
         q_eval = q if eval_q_deg is None else model.check_q(eval_q_deg, "eval_q")
-        J_eval = pose_blocks(model, q_eval, ident.identifiable, orientation=False)[0]
+        if loads is not None:
+            p = q_eval.shape[0]
+            eval_loads = loads if eval_q_deg is None else model_loads(model, 0.0, p)
+            J_eval = compliant_stacked_jacobian(
+                model,
+                q_eval,
+                model.compliance_rad(),
+                eval_loads,
+                list(ident.identifiable),
+                np.repeat(np.arange(p), 3),
+                np.tile(np.arange(3), p),
+            ).reshape(p, 3, len(ident.identifiable))
+        else:
+            J_eval = pose_blocks(model, q_eval, ident.identifiable, orientation=False)[0]
         predicted = predicted_rms_mm(E, J_eval)
     return PoseAssessment(
         indices=indices,

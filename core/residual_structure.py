@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-from core.kinematics import tcp_positions
+from core.compliance import measurement_loads, robot_forward_kinematics
 from core.measurement_set import MeasurementSet
 from core.robot import RobotModel
 
@@ -41,8 +41,10 @@ _COORD = {"x": 0, "y": 1, "z": 2}
 
 def signed_position_residuals(model: RobotModel, measurements: MeasurementSet) -> np.ndarray:
     """Model TCP minus measured, per measured coordinate (mm), shape (N, 3); NaN where a
-    measurement does not measure that coordinate (a jig measuring only z: x and y are NaN)."""
-    p = tcp_positions(model, measurements.q_deg)
+    measurement does not measure that coordinate (a jig measuring only z: x and y are NaN).
+    Under the measurements' payloads a compliant model's TCP is deflected (core.compliance)."""
+    loads = measurement_loads(model, measurements) if measurements.has_payload else None
+    p = robot_forward_kinematics(model, measurements.q_deg, loads)[:, :3, 3]
     kinds = measurements.kinds
     out = np.full_like(p, np.nan)
     full = np.isin(kinds, ("pose", "position"))

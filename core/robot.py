@@ -33,6 +33,10 @@ JOINT_FIELDS = ("theta", "d", "a", "alpha", "beta")
 URDF_FIELDS = FRAME_FIELDS
 #: Fields that are angles (stored in degrees, radians inside the engine).
 ANGLE_FIELDS = frozenset({"theta", "alpha", "beta", "rx", "ry", "rz"})
+#: A joint's compliance (CONVENTIONS.md): µrad/(N·m) in the model, rad/(N·m) inside the engine.
+COMPLIANCE_FIELD = "compliance"
+#: rad/(N·m) per µrad/(N·m).
+RAD_PER_MICRORAD = 1e-6
 #: A URDF joint axis shorter than this is not a direction.
 MIN_AXIS_NORM = 1e-9
 _DEFAULT_AXIS = (0.0, 0.0, 1.0)
@@ -46,6 +50,24 @@ def _finite(value: Any, where: str) -> float:
     if not math.isfinite(out):
         raise ModelError(f"expected a finite number, got {out}", field=where)
     return out
+
+
+def _shown(key: str, value: float) -> float:
+    """Internal value → model units (degrees for angles, µrad/(N·m) for compliance)."""
+    if key == COMPLIANCE_FIELD:
+        return value / RAD_PER_MICRORAD
+    return math.degrees(value) if key in ANGLE_FIELDS else value
+
+
+def _direction(value: Any, where: str) -> tuple[float, float, float]:
+    """A nonzero 3-vector, normalized (a gravity direction)."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray) or len(value) != 3:
+        raise ModelError(f"expected three numbers (a direction), got {value!r}", field=where)
+    vec = [_finite(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    norm = math.sqrt(sum(v * v for v in vec))
+    if norm == 0.0:
+        raise ModelError("expected a nonzero direction, got (0, 0, 0)", field=where)
+    return (vec[0] / norm, vec[1] / norm, vec[2] / norm)
 
 
 @dataclass(frozen=True)
@@ -98,7 +120,8 @@ class Joint:
     DH family: link parameters ``theta, d, a, alpha, beta`` (degrees, mm). URDF: the origin
     frame ``x, y, z, rx, ry, rz`` (mm, degrees; ``Trans · Rz · Ry · Rx``) and the unit ``axis``
     in the joint frame; ``name`` keeps the URDF joint's name. Limits ``min, max`` are in the
-    joint's unit (degrees or mm); a prismatic joint needs both.
+    joint's unit (degrees or mm); a prismatic joint needs both. ``compliance``: µrad per N·m of
+    the gravity torque it carries (0: rigid; revolute joints only; core.compliance).
     """
 
     theta: float = 0.0
@@ -117,9 +140,10 @@ class Joint:
     rz: float = 0.0
     axis: tuple[float, float, float] = _DEFAULT_AXIS
     name: str | None = None
+    compliance: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in JOINT_FIELDS + URDF_FIELDS:
+        for name in (*JOINT_FIELDS, *URDF_FIELDS, COMPLIANCE_FIELD):
             object.__setattr__(self, name, _finite(getattr(self, name), name))
         for name in ("min", "max"):
             value = getattr(self, name)
@@ -138,6 +162,10 @@ class Joint:
             )
         if self.prismatic and (self.min is None or self.max is None):
             raise ModelError("a prismatic joint needs both limits, min and max (mm)", field="min")
+        if self.prismatic and self.compliance != 0.0:
+            raise ModelError(
+                "joint compliance is defined for revolute joints only", field=COMPLIANCE_FIELD
+            )
 
     @property
     def prismatic(self) -> bool:
@@ -147,16 +175,18 @@ class Joint:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "joint") -> Joint:
         """Build from ``{"type"?, "theta", "d", "a", "alpha", "beta"?, "min"?, "max"?}`` or,
-        for URDF joints, ``{"type"?, "name"?, "x", …, "rz", "axis"?, "min"?, "max"?}``."""
+        for URDF joints, ``{"type"?, "name"?, "x", …, "rz", "axis"?, "min"?, "max"?}``; both
+        with an optional ``"compliance"`` (µrad/(N·m))."""
         if not isinstance(data, Mapping):
             raise ModelError(f"expected an object, got {type(data).__name__}", field=where)
         allowed = set(JOINT_FIELDS) | set(URDF_FIELDS) | {"min", "max", "type", "axis", "name"}
+        allowed |= {COMPLIANCE_FIELD}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ModelError(f"unknown field(s) {unknown}; expected {sorted(allowed)}", field=where)
         values: dict[str, Any] = {}
         for k, v in data.items():
-            if k in ("min", "max", "name", "axis") and v is None:
+            if k in ("min", "max", "name", "axis", COMPLIANCE_FIELD) and v is None:
                 continue
             if k == "type":
                 values[k] = v
@@ -187,6 +217,7 @@ class Joint:
             out["min"] = self.min
         if self.max is not None:
             out["max"] = self.max
+        out[COMPLIANCE_FIELD] = self.compliance
         return out
 
 
@@ -204,7 +235,9 @@ class RobotModel:
     """A serial robot ``T(q) = Base · A_1(q_1) ··· A_n(q_n) · Tool`` (CONVENTIONS.md).
 
     ``urdf`` is set for robots imported from a URDF (convention ``urdf``): the document and the
-    chain's ``base_link``/``tip_link``, kept for export (:mod:`core.urdf`).
+    chain's ``base_link``/``tip_link``, kept for export (:mod:`core.urdf`). ``gravity`` is the
+    direction of gravity in the base frame (three numbers, normalized) when the robot is not
+    floor-mounted (wall, ceiling); None means −z (core.compliance).
     """
 
     name: str
@@ -213,6 +246,7 @@ class RobotModel:
     base: Frame = field(default_factory=Frame)
     tool: Frame = field(default_factory=Frame)
     urdf: UrdfSource | None = None
+    gravity: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.convention not in CONVENTIONS:
@@ -234,6 +268,8 @@ class RobotModel:
                 f"a URDF document belongs to a 'urdf' robot, not {self.convention!r}",
                 field="urdf",
             )
+        if self.gravity is not None:
+            object.__setattr__(self, "gravity", _direction(self.gravity, "gravity"))
 
     def _check_joint_family(self, i: int, joint: Joint) -> None:
         """Only the fields of this convention may be set (the others keep their defaults)."""
@@ -280,10 +316,11 @@ class RobotModel:
             base=Frame.from_dict(data.get("base"), "base"),
             tool=Frame.from_dict(data.get("tool"), "tool"),
             urdf=source,
+            gravity=data.get("gravity"),
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The API's ``Robot`` shape (mm, degrees)."""
+        """The API's ``Robot`` shape (mm, degrees); ``gravity`` only when given."""
         out: dict[str, Any] = {
             "name": self.name,
             "convention": self.convention,
@@ -295,6 +332,8 @@ class RobotModel:
             out.update(
                 urdf=self.urdf.document, base_link=self.urdf.base_link, tip_link=self.urdf.tip_link
             )
+        if self.gravity is not None:
+            out["gravity"] = list(self.gravity)
         return out
 
     # ------------------------------------------------------------------ parameters
@@ -318,13 +357,32 @@ class RobotModel:
         names += [f"tool.{k}" for k in FRAME_FIELDS]
         return names
 
+    def compliance_names(self) -> list[str]:
+        """``j{i}.compliance`` of every joint, base to tool (not in :meth:`parameter_names`:
+        they are not geometric; :meth:`parameter_vector` and :meth:`with_parameters` take them)."""
+        return [
+            f"j{i}.{COMPLIANCE_FIELD}"
+            for i, joint in enumerate(self.joints, start=1)
+            if not joint.prismatic
+        ]
+
+    def compliance_rad(self) -> np.ndarray:
+        """Joint compliances in rad/(N·m), shape (n,)."""
+        return np.array([j.compliance for j in self.joints]) * RAD_PER_MICRORAD
+
+    @property
+    def has_compliance(self) -> bool:
+        """True when some joint has a nonzero compliance."""
+        return any(j.compliance != 0.0 for j in self.joints)
+
     def parameter_vector(self, names: Sequence[str] | None = None) -> np.ndarray:
-        """Values of ``names`` (default: all) in internal units: mm and radians, shape (L,)."""
+        """Values of ``names`` (default: all geometric) in internal units: mm, radians and
+        rad/(N·m) for ``j{i}.compliance``, shape (L,)."""
         names = self.parameter_names() if names is None else list(names)
         return np.array([self._get(n) for n in names], dtype=float)
 
     def with_parameters(self, names: Sequence[str], values: np.ndarray) -> RobotModel:
-        """A copy with ``names`` set to ``values`` (internal units: mm, radians)."""
+        """A copy with ``names`` set to ``values`` (internal units: mm, radians, rad/(N·m))."""
         values = np.asarray(values, dtype=float)
         if values.shape != (len(names),):
             raise ModelError(f"expected shape ({len(names)},), got {values.shape}", field="values")
@@ -332,7 +390,7 @@ class RobotModel:
         base, tool = self.base.to_dict(), self.tool.to_dict()
         for name, value in zip(names, values, strict=True):
             owner, key = self._split(name)
-            shown = math.degrees(value) if key in ANGLE_FIELDS else float(value)
+            shown = _shown(key, float(value))
             if owner == "base":
                 base[key] = shown
             elif owner == "tool":
@@ -346,9 +404,14 @@ class RobotModel:
             tool=Frame(**tool),
         )
 
-    def check_parameter_names(self, names: Sequence[str], where: str = "parameters") -> list[str]:
-        """Return ``names`` as a list, raising :class:`ModelError` on unknown or repeated ones."""
+    def check_parameter_names(
+        self, names: Sequence[str], where: str = "parameters", compliance: bool = False
+    ) -> list[str]:
+        """Return ``names`` as a list, raising :class:`ModelError` on unknown or repeated ones;
+        ``j{i}.compliance`` names are known only with ``compliance=True``."""
         known = set(self.parameter_names())
+        if compliance:
+            known |= set(self.compliance_names())
         names = list(names)
         unknown = [n for n in names if n not in known]
         if unknown:
@@ -366,7 +429,8 @@ class RobotModel:
         owner, _, key = name.partition(".")
         if owner in ("base", "tool") and key in FRAME_FIELDS:
             return owner, key
-        if owner.startswith("j") and owner[1:].isdigit() and key in self.joint_fields():
+        keys = (*self.joint_fields(), COMPLIANCE_FIELD)
+        if owner.startswith("j") and owner[1:].isdigit() and key in keys:
             index = int(owner[1:]) - 1
             if 0 <= index < self.n_joints:
                 return index, key
@@ -376,6 +440,8 @@ class RobotModel:
         owner, key = self._split(name)
         holder = self.base if owner == "base" else self.tool if owner == "tool" else None
         value = getattr(holder if holder is not None else self.joints[cast(int, owner)], key)
+        if key == COMPLIANCE_FIELD:
+            return float(value) * RAD_PER_MICRORAD
         return math.radians(value) if key in ANGLE_FIELDS else float(value)
 
     # ------------------------------------------------------------------ joint readings

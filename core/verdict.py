@@ -46,7 +46,7 @@ from typing import Any, Literal
 import numpy as np
 import scipy.stats
 
-from core.jacobian import error_propagation
+from core.compliance import measurement_jacobian
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise, rows_per_pose
 from core.residual_structure import residual_structure, signed_position_residuals
@@ -433,7 +433,7 @@ def assess(
     if not math.isfinite(sigma_mm) or sigma_mm <= 0:
         sigma_mm = weights.position_mm
     residuals = signed_position_residuals(result.model, measurements)
-    e_w = error_propagation(result.model, measurements.q_deg, measurements.kinds, names, weights).E
+    e_w = measurement_jacobian(result.model, measurements, names, weights)
     row_inlier = np.repeat(inlier, rows_per_pose(measurements.kinds))
     checks = [
         check_convergence(str(result.status), int(result.iterations)),

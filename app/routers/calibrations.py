@@ -66,6 +66,7 @@ class Job:
     seed: int = 0
     criterion: Criterion = "bic"
     drop: bool = False
+    compliance: bool = False
 
     def fitted(self) -> np.ndarray:
         """Indices of the measurements the core fits (all but a holdout part)."""
@@ -84,7 +85,12 @@ def measurement_set(
     ids = unique_ids([m.id for m in items], where, "measurement")
     with at():
         ms = MeasurementSet.from_lists(
-            [m.q for m in items], [m.measure for m in items], [m.value for m in items], where
+            [m.q for m in items],
+            [m.measure for m in items],
+            [m.value for m in items],
+            where,
+            payload_kg=[m.payload_kg for m in items],
+            payload_com_mm=[m.payload_com_mm for m in items],
         )
     warnings = checked_poses(model, ms.q_deg, ids, where, allow_outside_limits)
     return ms, ids, warnings
@@ -105,6 +111,7 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
         holdout=job.holdout,
         folds=None if job.validation is not None or job.holdout is not None else job.folds,
         seed=job.seed,
+        compliance=job.compliance,
     )
     analysis, note = None, None
     fitted = job.measurements.subset(job.fitted())
@@ -115,6 +122,8 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
             fitted.kinds,
             list(result.parameters),
             job.noise,
+            payload_kg=fitted.payload_kg if fitted.has_payload else None,
+            payload_com_mm=fitted.payload_com_mm if fitted.has_payload else None,
         )
     except CoreInputError as exc:  # stated in the result, never hidden
         note = f"indices of the measured set not computed: {exc}"
@@ -194,7 +203,7 @@ async def create_calibration(
         measurements=ms,
         ids=ids,
         validation=validation,
-        parameters=parameter_names(model, body.parameters),
+        parameters=parameter_names(model, body.parameters, body.compliance),
         noise=core_noise(body.noise),
         robust=body.robust,
         max_iterations=body.max_iterations,
@@ -205,6 +214,7 @@ async def create_calibration(
         seed=body.seed,
         criterion=body.criterion,
         drop=body.drop,
+        compliance=body.compliance,
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -245,7 +255,8 @@ async def create_calibration_csv(
             description="Measurements as CSV (UTF-8), header"
             " 'q1,...,qn,measure,value1,...,value6' (core.measurement_io): joint readings in"
             " degrees; value1 the coordinate for x/y/z, value1..3 x, y, z mm for 'position',"
-            " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty."
+            " value1..6 x, y, z mm, rx, ry, rz degrees for 'pose'; unused cells empty;"
+            " optional 'payload_kg' (kg carried at that measurement, for 'compliance')."
             " An optional 'id' column names the measurements (a selection's plan.csv has it);"
             " without it the ids are the row indices '0', '1', ..."
         ),
@@ -284,6 +295,10 @@ async def create_calibration_csv(
         int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
     ] = 5,
     seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
+    compliance: Annotated[
+        bool,
+        Form(description="Also estimate the joint compliances (needs a 'payload_kg' column)."),
+    ] = False,
 ) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     await refuse_unknown_form_fields(request)
@@ -321,7 +336,7 @@ async def create_calibration_csv(
         measurements=ms,
         ids=ids,
         validation=None,
-        parameters=parameter_names(model, names),
+        parameters=parameter_names(model, names, compliance),
         noise=core_noise(noise),
         robust=robust,
         max_iterations=max_iterations,
@@ -331,6 +346,7 @@ async def create_calibration_csv(
         holdout=holdout,
         folds=folds,
         seed=seed,
+        compliance=compliance,
     )
     request = {
         "robot_id": robot_id,
@@ -344,6 +360,7 @@ async def create_calibration_csv(
         "holdout": holdout,
         "folds": folds,
         "seed": seed,
+        "compliance": compliance,
     }
     return await run_job(job, request, store, runner)
 

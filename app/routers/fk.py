@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter
 
 from app.body import offloaded_body
@@ -11,9 +13,17 @@ from app.errors import at
 from app.limits import checked_poses
 from app.schemas.common import Frame
 from app.schemas.fk import FKRequest, FKResponse
+from core.compliance import model_loads, robot_forward_kinematics
+from core.frames import frame_from_transform
 from core.kinematics import tcp_frames
+from core.robot import RobotModel
 
 router = APIRouter(prefix="/v1/fk", tags=["kinematics"])
+
+
+def _frames(model: RobotModel, q: Any, loads: Any) -> Any:
+    """TCP frames (mm, degrees) of the robot, deflected under ``loads`` by its compliances."""
+    return frame_from_transform(robot_forward_kinematics(model, q, loads))
 
 
 @router.post("", response_model=FKResponse, summary="TCP frames for joint readings")
@@ -29,7 +39,12 @@ async def forward(
         q = model.check_q(body.q)
     ids = [str(i) for i in range(q.shape[0])]
     checked_poses(model, q, ids, "q", body.allow_outside_limits, nested=False)
-    frames = await runner.run("fk", tcp_frames, model, q)
+    if body.payload_kg is None:
+        frames = await runner.run("fk", tcp_frames, model, q)
+    else:
+        with at():
+            loads = model_loads(model, body.payload_kg, q.shape[0])
+        frames = await runner.run("fk", _frames, model, q, loads)
     keys = ("x", "y", "z", "rx", "ry", "rz")
     return FKResponse(
         frames=[Frame(**dict(zip(keys, row, strict=True))) for row in frames.tolist()]

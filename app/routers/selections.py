@@ -104,7 +104,8 @@ async def create_selection(
                 f"(rejected: {why})",
             )
     position = {int(i): k for k, i in enumerate(keep)}
-    names = parameter_names(model, body.parameters)
+    names = parameter_names(model, body.parameters, body.compliance)
+    payload = _payload_table(body)
     limit = min(body.time_limit_s or settings.max_time_limit_s, settings.max_time_limit_s)
     seed = DEFAULT_SEED if body.seed is None else body.seed
     sub_ids = [ids[i] for i in keep]
@@ -113,6 +114,13 @@ async def create_selection(
         v is not None for v in (body.measured, body.work, body.calibration_id)
     ):
         # task space and the next best poses (issue 13): app/task_space.py converts
+        if body.compliance or payload is not None:
+            # core.task_space_selection builds geometric blocks only (no payload rows)
+            raise InputError(
+                ("body", "compliance" if body.compliance else "candidates"),
+                "joint compliance and candidate payloads are not supported with criterion 'I',"
+                " 'work', 'measured' or 'calibration_id'; use criterion D, E or A",
+            )
         calibrated = await calibration_poses(body, store)
         args, kwargs, keep_i = run_args(
             model,
@@ -148,6 +156,8 @@ async def create_selection(
                 noise=core_noise(body.noise),
                 time_limit_s=limit,
                 seed=seed,
+                payload_kg=None if payload is None else [payload[int(i)] for i in keep],
+                compliance=body.compliance,
             )
         base = SelectionResponse.from_result(
             result, sub_ids, id=new_id(), created_at=created_at
@@ -179,6 +189,23 @@ async def create_selection(
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     await in_thread(store.put_result, "selection", out["id"], request, out)
     return out
+
+
+def _payload_table(body: SelectionRequest) -> list[list[float]] | None:
+    """The candidates' payloads as one list of K per candidate (None: no payload given); a
+    candidate without one carries 0 kg (K times)."""
+    given = [c.payload_kg for c in body.candidates]
+    if all(p is None for p in given):
+        return None
+    rows = [None if p is None else [p] if isinstance(p, float | int) else list(p) for p in given]
+    k = max(len(row) for row in rows if row is not None)
+    for i, row in enumerate(rows):
+        if row is not None and len(row) != k:
+            raise InputError(
+                ("body", "candidates", i, "payload_kg"),
+                f"expected {k} payload(s), as the other candidates, got {len(row)}",
+            )
+    return [[0.0] * k if row is None else row for row in rows]
 
 
 @router.get("", response_model=StoredList, summary="List stored selections")

@@ -17,6 +17,8 @@ from core.vocabulary import Convention, Criterion, Measure, Method, RobustLoss  
 #: A finite JSON number (NaN, ±∞, strings and booleans are refused with a 422 naming the field).
 #: Magnitudes are bounded (1e9) so that no product of them overflows to ∞ in the engine.
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
+#: A payload mass, kg: finite and ≥ 0 (a negative or NaN payload is a 422 naming the field).
+PayloadKg = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1e6)]
 #: What an id of a stored item may be (also the pattern of form fields holding one).
 IDENTIFIER_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 Identifier = Annotated[
@@ -101,6 +103,12 @@ class Joint(Strict):
     max: Number | None = Field(
         None, description="Upper joint limit, degrees (default 180); mm, required, if prismatic."
     )
+    compliance: Number = Field(
+        0.0,
+        description="Joint compliance, µrad per N·m of gravity torque (default 0: rigid;"
+        " revolute joints only); the joint turns by compliance·τ under a payload"
+        " (CONVENTIONS.md).",
+    )
 
 
 class UrdfJoint(Strict):
@@ -125,6 +133,12 @@ class UrdfJoint(Strict):
     )
     min: Number | None = Field(None, description="Lower limit, degrees (mm if prismatic).")
     max: Number | None = Field(None, description="Upper limit, degrees (mm if prismatic).")
+    compliance: Number = Field(
+        0.0,
+        description="Joint compliance, µrad per N·m of gravity torque (default 0: rigid;"
+        " revolute joints only); the joint turns by compliance·τ under a payload"
+        " (CONVENTIONS.md).",
+    )
 
 
 class Robot(Strict):
@@ -163,6 +177,14 @@ class Robot(Strict):
         max_length=200,
         exclude_if=_is_none,
         description="'urdf' robots: the link the chain ends at.",
+    )
+    gravity: list[Number] | None = Field(
+        None,
+        exclude_if=_is_none,  # absent, not null, for floor-mounted robots
+        min_length=3,
+        max_length=3,
+        description="Direction of gravity in the base frame (any nonzero vector; default"
+        " [0, 0, -1], floor mount); for wall or ceiling mounts with joint compliance.",
     )
 
 

@@ -6,7 +6,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
-from app.schemas.common import EXAMPLE_Q, Frame, Number, RobotRef, with_example
+from app.schemas.common import EXAMPLE_Q, Frame, Number, PayloadKg, RobotRef, with_example
 from app.schemas.limits import AllowOutsideLimits
 
 
@@ -24,6 +24,11 @@ class FKRequest(RobotRef):
         description="Joint readings, degrees (mm for prismatic joints): one list of n per pose.",
     )
     allow_outside_limits: AllowOutsideLimits = False
+    payload_kg: PayloadKg | list[PayloadKg] | None = Field(
+        None,
+        description="Payload at the TCP, kg: one number, or one per q. A robot with joint"
+        " compliances (j{i}.compliance) is then deflected by its weight (CONVENTIONS.md).",
+    )
 
 
 class FKResponse(BaseModel):

@@ -14,6 +14,7 @@ from app.schemas.common import (
     Indices,
     Noise,
     Parameters,
+    PayloadKg,
     Pose,
     PoseId,
     RobotRef,
@@ -43,6 +44,17 @@ def _example() -> dict[str, Any]:
     }
 
 
+class Candidate(Pose):
+    """A candidate pose, optionally with the payload(s) it is to be measured with."""
+
+    payload_kg: PayloadKg | list[PayloadKg] | None = Field(
+        None,
+        description="Payload at the TCP while measuring, kg (default 0), or a list of payloads"
+        " to measure this pose with each (the same length for every candidate): with"
+        " 'compliance', poses with informative gravity torques are chosen.",
+    )
+
+
 class SelectionRequest(RobotRef, CellFields):
     """Candidate poses, how many to measure, and the optimality criterion; with ``instrument``,
     ``obstacles`` or ``link_radii_mm``, the candidates are re-checked first and only measurable
@@ -50,7 +62,7 @@ class SelectionRequest(RobotRef, CellFields):
 
     model_config = with_example(_example)
 
-    candidates: list[Pose] = Field(min_length=1, description="The candidate poses (degrees).")
+    candidates: list[Candidate] = Field(min_length=1, description="The candidate poses (degrees).")
     count: int | None = Field(
         None, ge=1, description="Number of poses to select (M); or give 'target_rms_mm' (I)."
     )
@@ -68,6 +80,11 @@ class SelectionRequest(RobotRef, CellFields):
     )
     parameters: Parameters
     noise: Noise | None = Field(None, description="Measurement noise (whitens E; mm, degrees).")
+    compliance: bool = Field(
+        False,
+        description="Include the joint compliances j{i}.compliance in the criterion (needs"
+        " candidates with 'payload_kg').",
+    )
     time_limit_s: float | None = Field(
         None,
         gt=0,

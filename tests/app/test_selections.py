@@ -398,3 +398,20 @@ def test_same_request_twice_same_selection_with_and_without_a_seed(client: TestC
     assert out[0]["bound"]["logdet_upper"] == out[1]["bound"]["logdet_upper"]
     assert all(o["status"] == "converged" and not o["time_limited"] for o in out)
     assert out[0]["message"] and out[0]["bound"]["method"] in ("conic", "first_order")
+
+
+def test_compliance_with_the_task_space_criterion_is_refused(client: TestClient) -> None:
+    cands = candidates(client, 20, "position")
+    body = {
+        "robot_id": "seed",
+        "candidates": [{**c, "payload_kg": 5.0} for c in cands],
+        "count": 8,
+        "criterion": "I",
+        "work": {"q": _work_q(5)},
+        "noise": NOISE,
+        "compliance": True,
+    }
+    r = client.post("/v1/selections", json=body)
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "compliance"] and "criterion 'I'" in d["msg"]

@@ -128,3 +128,23 @@ def test_error_carries_line_and_column_attributes():
     with pytest.raises(MeasurementFileError) as info:
         parse_measurements_csv("q1,measure,value1\n1,x,1\n2,x,oops\n")
     assert info.value.line == 3 and info.value.column == "value1"
+
+
+def test_ids_and_payload_columns_together_round_trip():
+    """The merged header: an ``id`` column first and ``payload_kg`` last, read back exactly
+    by the table (ids, lines, payload) and its measurement set."""
+    real = load_example("seed", "real")
+    q = np.random.default_rng(3).uniform(-60, 60, (4, 6))
+    payload = [0.0, 2.5, 5.0, 0.0]
+    ms = simulate_measurements(real, q, "position", seed=2, payload_kg=payload)
+    ids = ["a", "b", "c", "d"]
+    text = format_measurements_csv(ms, ids=ids)
+    header = text.splitlines()[0].split(",")
+    assert header[0] == "id" and header[-1] == "payload_kg"
+    table = parse_measurement_table(text)
+    assert table.ids == tuple(ids) and table.lines == (2, 3, 4, 5)
+    np.testing.assert_array_equal(table.payload_kg, payload)
+    back = table.measurement_set()
+    np.testing.assert_array_equal(back.payload_kg, payload)
+    np.testing.assert_array_equal(back.values, ms.values)
+    assert format_measurements_csv(back, ids=list(table.ids)) == text
