@@ -47,7 +47,6 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import scipy.optimize
@@ -63,24 +62,20 @@ from core.calibration_problem import (
     measurement_residuals,
     rms,
 )
+from core.calibration_result import CalibrationResult, ParameterEstimate
 from core.compliance import (
     compliance_names,
-    compliant_stacked_jacobian,
     is_compliance,
-    model_loads,
 )
-from core.diagnostics import Finding
 from core.errors import EstimationError
 from core.identifiability import Dependency, identify
-from core.jacobian import error_propagation, pose_jacobian
 from core.measurement_set import MeasurementError, MeasurementSet
-from core.measurements import Noise, check_kinds, row_layout
+from core.measurements import Noise
 from core.model_selection import Criterion, ModelSelection, select_for_problem
-from core.observability import predicted_rms_mm
+from core.prediction import predicted_tcp_rms_mm
 from core.robot import ANGLE_FIELDS, RAD_PER_MICRORAD, ModelError, RobotModel
-from core.validation import ValidationReport, ValidationSource, holdout_split
-from core.verdict import Verdict
-from core.vocabulary import ROBUST_LOSSES, Outcome, RobustLoss, Status
+from core.validation import ValidationSource, holdout_split
+from core.vocabulary import ROBUST_LOSSES, RobustLoss, Status
 
 __all__ = [
     "ROBUST_LOSSES",
@@ -106,88 +101,6 @@ ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 OUTLIER_PROBABILITY = 0.9973
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
-
-
-@dataclass(frozen=True)
-class ParameterEstimate:
-    """One estimated parameter, in interface units (mm, or degrees for angles)."""
-
-    name: str
-    nominal: float
-    estimate: float
-    std: float
-
-
-@dataclass(frozen=True)
-class CalibrationResult(Outcome):
-    """The calibrated model and how it was reached.
-
-    Attributes
-    ----------
-    model : the calibrated robot, same convention, joints, limits and name as the input.
-    estimates : per estimated parameter, nominal / estimate / standard error (mm or degrees).
-    parameters : the estimated parameter names, in column order of ``correlation``.
-    unidentifiable : every model parameter these measurements cannot identify (at the estimate);
-        they keep their nominal values.
-    dependencies : for each unidentifiable name, the identified combination it moves with.
-    correlation : array (L, L), correlation of the estimates.
-    covariance : array (L, L), covariance in internal units (mm, rad).
-    residuals_before, residuals_after : arrays (N,), per measurement the norm of its position
-        residual (mm) with the nominal and the calibrated model. For ``pose`` measurements only
-        the position part counts here; the orientation part is in ``orientation_*_deg``.
-    orientation_before_deg, orientation_after_deg : arrays (N,), the rotation angle between
-        measured and model orientation (degrees) for ``pose`` measurements, NaN for the others.
-    rms_before_mm, rms_after_mm, max_before_mm, max_after_mm : over ``residuals_*`` (all
-        measurements, outliers included).
-    rms_after_inliers_mm : RMS over the measurements not flagged as outliers.
-    validation_rms_mm, validation_rms_before_mm : the same RMS on held-out measurements with the
-        calibrated and the nominal model, or None.
-    outliers : indices of the measurements flagged under a robust loss (module docstring).
-    sigma_scale : s, the noise scale used for the statistics (1 when the noise σ was given).
-    reduced_chi2 : ``Σ r_w² / (m − L)`` over the inliers (≈ 1 when the model and σ are right).
-
-    Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations``, Jacobian evaluations
-    summed over all fits; ``status`` ``"converged"`` (every fit met a tolerance of
-    ``least_squares``; also the property ``converged``) or ``"iteration_limit"`` (a fit used up
-    ``max_iterations``); ``message``; ``elapsed_s``; ``warnings`` (misconfiguration findings
-    first, then e.g. the identified set grew at the estimate).
-
-    selection : how the default parameter set was chosen (None for an explicit list).
-    verdict : good / acceptable / suspect / failed with reasons (:mod:`core.verdict`).
-    findings : misconfiguration detectors that fired (:mod:`core.diagnostics`).
-    validation_report : held-out figures (validation set, holdout part or k-fold CV), or None.
-    """
-
-    model: RobotModel
-    estimates: tuple[ParameterEstimate, ...]
-    parameters: tuple[str, ...]
-    unidentifiable: tuple[str, ...]
-    dependencies: tuple[Dependency, ...]
-    correlation: np.ndarray
-    covariance: np.ndarray
-    residuals_before: np.ndarray
-    residuals_after: np.ndarray
-    orientation_before_deg: np.ndarray
-    orientation_after_deg: np.ndarray
-    rms_before_mm: float
-    rms_after_mm: float
-    max_before_mm: float
-    max_after_mm: float
-    rms_after_inliers_mm: float
-    validation_rms_mm: float | None
-    validation_rms_before_mm: float | None
-    outliers: tuple[int, ...]
-    sigma_scale: float
-    reduced_chi2: float
-    selection: ModelSelection | None = None
-    verdict: Verdict | None = None
-    findings: tuple[Finding, ...] = ()
-    validation_report: ValidationReport | None = None
-
-    @property
-    def converged(self) -> bool:
-        """Every fit met a tolerance of ``least_squares`` (``status == "converged"``)."""
-        return self.status == "converged"
 
 
 def _check_measurements(nominal: RobotModel, measurements: object, where: str) -> None:
@@ -691,55 +604,6 @@ def _calibrate(
         model = prob.model_for(run.base)
     stats = _statistics(prob, model, run, robust_fit, robust, sigma_known)
     return _result(prob, model, run, robust_fit, stats, robust, validation, start)
-
-
-def predicted_tcp_rms_mm(
-    model: RobotModel,
-    measurements: MeasurementSet | tuple[np.ndarray, np.ndarray],
-    parameters: Sequence[str],
-    noise: Noise,
-    q_eval_deg: np.ndarray,
-    eval_payload_kg: float | Sequence[float] | np.ndarray = 0.0,
-) -> float:
-    """Cramér–Rao prediction of the RMS TCP position error (mm) after calibration
-    (CONVENTIONS.md): ``sqrt(mean_j trace(J_j C J_jᵀ))``, ``C = (E_wᵀE_w)⁻¹`` from the measured
-    poses (whitened by ``noise``) and J_j the position blocks at ``q_eval_deg`` (P, n), both for
-    ``parameters`` at ``model``.
-
-    With ``j{i}.compliance`` among ``parameters`` (or a compliant ``model``), both are taken
-    under the payloads (the measurements' ``payload_kg``; ``eval_payload_kg`` at the evaluation
-    poses, one number or P), with the compliance columns of core.compliance."""
-    payload: Any = None
-    com: Any = None
-    if isinstance(measurements, MeasurementSet):
-        q, kinds = measurements.q_deg, measurements.kinds
-        if measurements.has_payload:
-            payload, com = measurements.payload_kg, measurements.payload_com_mm
-    else:
-        q, kinds = measurements
-    names = list(parameters)
-    compliant = model.has_compliance or any(is_compliance(n) for n in names)
-    if not compliant:
-        e_w = error_propagation(model, q, kinds, names, noise).E
-        j_eval, _ = pose_jacobian(model, q_eval_deg, names, orientation=False)
-        return predicted_rms_mm(e_w, j_eval)
-    q = model.check_q(q)
-    kinds_arr = check_kinds(kinds, q.shape[0])
-    row_pose, row_comp = row_layout(kinds_arr)
-    c = model.compliance_rad()
-    loads = model_loads(
-        model, 0.0 if payload is None else payload, q.shape[0], None if payload is None else com
-    )
-    e_w = compliant_stacked_jacobian(
-        model, q, c, loads, names, row_pose, row_comp, noise.row_sigma(row_comp)
-    )
-    q_eval = model.check_q(q_eval_deg, where="q_eval")
-    eval_loads = model_loads(model, eval_payload_kg, q_eval.shape[0])
-    p = q_eval.shape[0]
-    j_rows = compliant_stacked_jacobian(
-        model, q_eval, c, eval_loads, names, np.repeat(np.arange(p), 3), np.tile(np.arange(3), p)
-    )
-    return predicted_rms_mm(e_w, j_rows.reshape(p, 3, len(names)))
 
 
 #: The problem class under its former private name (tests and older callers).
