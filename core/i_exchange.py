@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.i_state import IState, WorkProblem, _Clock
+from core.i_state import IState, WorkProblem
+from core.selection.budget import Clock
 from core.vocabulary import Status
 
 #: Best adders evaluated against every free selected pose first in each exchange iteration.
@@ -211,7 +212,7 @@ def exchange_i(
     prob: WorkProblem,
     selected: np.ndarray,
     n_fixed: int,
-    clock: _Clock,
+    clock: Clock,
     max_swaps: int = MAX_SWAPS,
 ) -> _Exchanged:
     """Fedorov exchange on (I2) until no single swap improves (a 1-exchange local optimum),

@@ -31,7 +31,8 @@ import numpy as np
 from core.blas import blas_single_threaded
 from core.errors import SelectionError
 from core.i_exchange import exchange_i
-from core.i_state import IState, WorkProblem, _Clock, trace_w_inv
+from core.i_state import IState, WorkProblem, trace_w_inv
+from core.selection.budget import Clock
 from core.vocabulary import Outcome, Status
 
 #: Default perturbation restarts of ``auto``.
@@ -70,7 +71,7 @@ def greedy_i(
     prob: WorkProblem,
     count: int,
     start: np.ndarray,
-    clock: _Clock,
+    clock: Clock,
     banned: np.ndarray | None = None,
 ) -> np.ndarray:
     """Forward selection from ``start`` to ``count`` poses by the exact add gain; pick order.
@@ -121,7 +122,7 @@ def _restarts(
     n_fixed: int,
     count: int,
     restarts: int,
-    clock: _Clock,
+    clock: Clock,
     rng: np.random.Generator,
     z: np.ndarray | None,
 ) -> tuple[np.ndarray, int, int]:
@@ -213,7 +214,7 @@ def select_i(
         method, count, required or restarts out of range; the candidates and the prior do not
         identify the parameters.
     """
-    clock = _Clock(time_limit_s)
+    clock = Clock(time_limit_s)
     if criterion not in ("I", "D"):
         raise SelectionError(f"expected 'I' or 'D', got {criterion!r}", field="criterion")
     if criterion == "I" and W is None:

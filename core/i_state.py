@@ -19,7 +19,6 @@ and the work matrix W (:mod:`core.task_space`), the criteria on ``X_S = X0 + Σ_
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -279,18 +278,3 @@ def _syrk_cm(G: np.ndarray, out: np.ndarray) -> None:
         v = np.einsum("kn,kbn->bn", G[:, a], G[:, a:])
         out[a, a:] = v
         out[a + 1 :, a] = v[1:]
-
-
-class _Clock:
-    def __init__(self, time_limit_s: float | None) -> None:
-        self.start = time.perf_counter()
-        self.deadline = math.inf if time_limit_s is None else self.start + time_limit_s
-        self.hit = False
-
-    def over(self) -> bool:
-        if time.perf_counter() >= self.deadline:
-            self.hit = True
-        return self.hit
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from core.i_exchange import _Outs, _pair_gains, exchange_i
-from core.i_state import IState, WorkProblem, _Clock
+from core.i_state import IState, WorkProblem
+from core.selection.budget import Clock
 from tests.core.taskspace_cases import medium_case, tiny_case, value
 
 
@@ -76,7 +77,7 @@ def test_exchange_ends_at_a_1_exchange_local_optimum(prior):
     case = tiny_case(seed=4, prior=prior)
     prob = WorkProblem.of(case.U, case.W, case.X0, 4)
     start = np.array([0, 1, 2, 3])
-    res = exchange_i(prob, start, 0, _Clock(None))
+    res = exchange_i(prob, start, 0, Clock(None))
     v = value(case, res.selected)
     n = case.U.shape[0]
     for pos in range(4):

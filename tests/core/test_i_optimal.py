@@ -8,14 +8,15 @@ import pytest
 from core.errors import SelectionError
 from core.i_bound import relaxation_bound
 from core.i_optimal import greedy_i, select_i
-from core.i_state import WorkProblem, _Clock
+from core.i_state import WorkProblem
+from core.selection.budget import Clock
 from tests.core.taskspace_cases import exhaustive, exhaustive_logdet, medium_case, tiny_case, value
 
 
 def test_greedy_picks_the_best_add_at_every_step():
     case = tiny_case()
     prob = WorkProblem.of(case.U, case.W, None, 5)
-    picks = greedy_i(prob, 5, np.zeros(0, dtype=int), _Clock(None))
+    picks = greedy_i(prob, 5, np.zeros(0, dtype=int), Clock(None))
     for k in range(4, 5):  # once X is non-singular the regularization is negligible
         before = list(picks[:k])
         direct = [
