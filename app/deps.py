@@ -4,6 +4,7 @@ robot resolution (inline ``robot`` or stored ``robot_id``)."""
 from __future__ import annotations
 
 import hmac
+from collections.abc import Iterable
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, Security
@@ -59,6 +60,21 @@ def require_api_key(
             "missing or wrong API key: send it in the X-API-Key header",
             headers={"WWW-Authenticate": "Bearer"},
         )
+
+
+def key_accepted(settings: Settings, headers: Iterable[tuple[bytes, bytes]]) -> bool:
+    """True when no key is configured or the raw ASGI ``headers`` carry it (``X-API-Key`` or
+    ``Authorization: Bearer``); for middleware that must not act for an unauthorized client."""
+    if settings.api_key is None:
+        return True
+    given: str | None = None
+    for name, value in headers:
+        if name == b"x-api-key":
+            given = value.decode("latin-1")
+            break
+        if name == b"authorization" and value[:7].lower() == b"bearer ":
+            given = value[7:].decode("latin-1").strip()
+    return given is not None and hmac.compare_digest(given.encode(), settings.api_key.encode())
 
 
 async def resolve_robot(ref: RobotRef, store: Store) -> RobotModel:

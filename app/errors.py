@@ -5,7 +5,9 @@
   :class:`InputError`) → 422 in the same shape: ``loc`` the field path, ``msg`` the sentence;
 * unknown ids → 404, a taken id → 409, a missing or wrong API key → 401, a body over the
   limit → 413 (``{"detail": "..."}``);
-* a crashed engine worker → 503 (the pool restarts; retry);
+* a crashed engine worker, or a heavy call refused while the server stops → 503 (retry);
+* a heavy call stopped at its time limit → 422 at ``time_limit_s``;
+* a 405 lists in ``Allow`` every method the path serves;
 * anything else is a defect of ours: 500 ``{"detail", "request_id"}`` with an ``X-Request-ID``
   header (no trace, no path), logged with its traceback and the request id.
 
@@ -22,8 +24,10 @@ from contextlib import contextmanager
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.db import ConflictError
 from core.errors import InputError as CoreInputError
@@ -62,6 +66,18 @@ class NotFoundError(LookupError):
 
 class EngineUnavailableError(RuntimeError):
     """A worker process died (e.g. killed for memory); the pool was restarted: retry (503)."""
+
+
+class EngineTimeoutError(RuntimeError):
+    """A heavy engine call ran past its time limit and was stopped (422 at ``time_limit_s``)."""
+
+    def __init__(self, operation: str, limit_s: float) -> None:
+        super().__init__(f"{operation} did not finish within {limit_s:g} s")
+        self.operation = operation
+        self.limit_s = limit_s
+
+    def __reduce__(self) -> tuple[type, tuple[str, float]]:
+        return (type(self), (self.operation, self.limit_s))
 
 
 class EngineDefect(RuntimeError):
@@ -154,6 +170,46 @@ async def _unavailable(_request: Request, exc: EngineUnavailableError) -> JSONRe
     return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "1"})
 
 
+async def _timeout(_request: Request, exc: EngineTimeoutError) -> JSONResponse:
+    msg = (
+        f"the {exc.operation} did not finish within time_limit_s = {exc.limit_s:g} s and was"
+        " stopped; raise time_limit_s (up to OBSERVA_MAX_TIME_LIMIT_S) or send less work"
+    )
+    return JSONResponse(_detail(["body", "time_limit_s"], msg, "value_error"), status_code=422)
+
+
+#: Methods probed for a 405's ``Allow`` header.
+_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at this request's path (for a 405's ``Allow``); probed
+    through the router's own matching, so routers nested by ``include_router`` count too."""
+    from starlette.routing import Match
+
+    methods = set()
+    for method in _METHODS:
+        scope = {**request.scope, "method": method}
+        if any(route.matches(scope)[0] == Match.FULL for route in request.app.router.routes):
+            methods.add(method)
+    return sorted(methods)
+
+
+async def _http(request: Request, exc: StarletteHTTPException) -> Response:
+    if exc.status_code == 405:
+        allow = ", ".join(allowed_methods(request)) or str((exc.headers or {}).get("Allow", ""))
+        return JSONResponse(
+            {"detail": exc.detail}, status_code=405, headers={**(exc.headers or {}), "Allow": allow}
+        )
+    if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+        # FastAPI's own body parsing (routes not offloaded): malformed JSON is a 422 like
+        # everywhere else.
+        return JSONResponse(
+            _detail(["body"], "the body is not valid JSON", "json_invalid"), status_code=422
+        )
+    return await http_exception_handler(request, exc)
+
+
 async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
     rid = request_id(request)
     if isinstance(exc, EngineDefect):  # the worker's traceback, which the local one lacks
@@ -186,4 +242,6 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(ConflictError, _conflict)
     app.add_exception_handler(NotFoundError, _not_found)
     app.add_exception_handler(EngineUnavailableError, _unavailable)
+    app.add_exception_handler(EngineTimeoutError, _timeout)
+    app.add_exception_handler(StarletteHTTPException, _http)
     app.add_exception_handler(Exception, _unexpected)

@@ -7,8 +7,11 @@ lifespan, never at import. Tests call :func:`create_app` with explicit :class:`S
 
 from __future__ import annotations
 
+import asyncio
 import logging
-from collections.abc import AsyncIterator
+import signal
+import threading
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -20,8 +23,14 @@ from app.body import docs_router
 from app.db import Store
 from app.deps import require_api_key
 from app.docs import install_offline_docs
+from app.guards import BodyTimeoutMiddleware, ContentTypeMiddleware, SecurityHeadersMiddleware
+from app.heavy import Admission, HeavyRequestMiddleware
+from app.idempotency import IdempotencyMiddleware
+from app.job_store import JobStore
+from app.jobs import JobQueue
 from app.metrics import Metrics, MetricsMiddleware
 from app.middleware import BodyLimitMiddleware, LazyCORSMiddleware, RequestIdMiddleware
+from app.openapi_extra import document_service_responses
 from app.responses import FiniteJSONResponse
 from app.routers import (
     calibrations,
@@ -29,6 +38,7 @@ from app.routers import (
     compensation,
     fk,
     health,
+    jobs,
     observability,
     robots,
     selections,
@@ -79,7 +89,7 @@ def operation_id(route: APIRoute) -> str:
     return route.name
 
 
-_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation)
+_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation, jobs)
 
 
 class ObservaAPI(FastAPI):
@@ -93,7 +103,7 @@ class ObservaAPI(FastAPI):
         if self.docs_app is None:
             return super().openapi()
         if not self.openapi_schema:
-            self.openapi_schema = self.docs_app.openapi()
+            self.openapi_schema = document_service_responses(self.docs_app.openapi())
         return self.openapi_schema
 
 
@@ -103,6 +113,32 @@ def _include_routes(app: FastAPI, for_docs: bool) -> None:
     for module in _RESOURCES:
         router = docs_router(module.router) if for_docs else module.router
         app.include_router(router, dependencies=protected, responses=V1_ERRORS)
+
+
+def _chain_signals(callback: Callable[[], None]) -> Callable[[], None]:
+    """Call ``callback`` on SIGTERM and SIGINT before the handlers already installed (uvicorn's,
+    which stop accepting and drain connections); a function restoring those handlers. Only in
+    the main thread (elsewhere, e.g. under a test client, nothing is installed)."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous: dict[int, Any] = {}
+
+    def handler(signum: int, frame: Any) -> None:
+        callback()
+        old = previous.get(signum)
+        if callable(old):
+            old(signum, frame)
+
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        previous[signum] = signal.getsignal(signum)
+        signal.signal(signum, handler)
+
+    def restore() -> None:
+        for signum, old in previous.items():
+            if signal.getsignal(signum) is handler:
+                signal.signal(signum, old)
+
+    return restore
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -115,14 +151,38 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         await in_thread(seed_store, store)
         app.state.settings = active
         app.state.store = store
+        job_store = JobStore(store)
+        await in_thread(job_store.forget_pending_keys)
         runner = EngineRunner(
             active.engine_workers, app.state.metrics, processes=active.engine_processes
         )
         runner.start()
         app.state.runner = runner
+        queue = JobQueue(app, job_store, runner, active.engine_workers, active.api_key)
+        app.state.jobs = queue
+        await queue.start()
+        stopping: list[asyncio.Future[None]] = []
+
+        def begin_shutdown() -> None:
+            """SIGTERM: refuse new and queued heavy work, let running work finish within the
+            grace period, then stop it (jobs go back to queued: resumed after a restart)."""
+            if stopping:
+                return
+            logger.info("stopping: heavy work has %.0f s to finish", active.shutdown_grace_s)
+            runner.drain()
+            stopping.append(asyncio.ensure_future(queue.stop(active.shutdown_grace_s)))
+            loop.call_later(active.shutdown_grace_s, runner.kill_running)
+
+        loop = asyncio.get_running_loop()
+        restore = _chain_signals(lambda: loop.call_soon_threadsafe(begin_shutdown))
         try:
             yield
         finally:
+            restore()
+            if not stopping:
+                runner.drain()
+                stopping.append(asyncio.ensure_future(queue.stop(0.0)))
+            await stopping[0]
             runner.close()
             store.close()
 
@@ -141,10 +201,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _include_routes(docs, for_docs=True)
     app.docs_app = docs
     app.state.metrics = Metrics()
+    app.state.admission = Admission()
     errors.install(app)
     _include_routes(app, for_docs=False)
     # Outermost last: metrics see every response (including 413s), CORS answers preflights.
+    # Heavy admission, then idempotency (a retried 202 names the same job), then 415, the
+    # body's size and time limits, and security headers on everything.
+    app.add_middleware(HeavyRequestMiddleware)
+    app.add_middleware(IdempotencyMiddleware)
+    app.add_middleware(ContentTypeMiddleware)
     app.add_middleware(BodyLimitMiddleware)
+    app.add_middleware(BodyTimeoutMiddleware)
+    app.add_middleware(SecurityHeadersMiddleware)
     app.add_middleware(LazyCORSMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     app.add_middleware(RequestIdMiddleware)  # outermost: every answer carries the id

@@ -83,6 +83,18 @@ class Settings:
         default: the event loop stays responsive) or in threads of the server process (``0``).
     cors_origins : origins allowed by CORS, comma-separated (``OBSERVA_CORS_ORIGINS``); empty
         (the default) sends no CORS headers, so browsers on other origins are refused.
+    max_queued : heavy requests (selections, calibrations, jobs) waiting beyond the running
+        ones; more are refused with 503 and ``Retry-After`` (``OBSERVA_MAX_QUEUED``).
+    shutdown_grace_s : on SIGTERM, seconds running heavy work may finish before it is stopped
+        (``OBSERVA_SHUTDOWN_GRACE_S``).
+    body_timeout_s : seconds a request body may take to arrive after its headers; later: 408
+        (``OBSERVA_BODY_TIMEOUT_S``).
+    header_timeout_s : ``observa serve``: seconds a connection may take to send a request's
+        headers before it is closed (``OBSERVA_HEADER_TIMEOUT_S``).
+    keep_alive_s : ``observa serve``: idle seconds before a keep-alive connection is closed
+        (``OBSERVA_KEEP_ALIVE_S``).
+    max_connections : ``observa serve``: connections (and requests) at once; more get 503
+        (``OBSERVA_MAX_CONNECTIONS``).
     """
 
     database_url: str
@@ -93,6 +105,12 @@ class Settings:
     engine_workers: int = 2
     engine_processes: bool = True
     cors_origins: tuple[str, ...] = field(default_factory=tuple)
+    max_queued: int = 32
+    shutdown_grace_s: float = 20.0
+    body_timeout_s: float = 30.0
+    header_timeout_s: float = 10.0
+    keep_alive_s: float = 5.0
+    max_connections: int = 256
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None) -> Settings:
@@ -110,6 +128,12 @@ class Settings:
             engine_workers=_int(env, "OBSERVA_ENGINE_WORKERS", cls.engine_workers),
             engine_processes=_bool(env, "OBSERVA_ENGINE_PROCESSES", cls.engine_processes),
             cors_origins=origins,
+            max_queued=_int(env, "OBSERVA_MAX_QUEUED", cls.max_queued, minimum=0),
+            shutdown_grace_s=_float(env, "OBSERVA_SHUTDOWN_GRACE_S", cls.shutdown_grace_s),
+            body_timeout_s=_float(env, "OBSERVA_BODY_TIMEOUT_S", cls.body_timeout_s),
+            header_timeout_s=_float(env, "OBSERVA_HEADER_TIMEOUT_S", cls.header_timeout_s),
+            keep_alive_s=_float(env, "OBSERVA_KEEP_ALIVE_S", cls.keep_alive_s),
+            max_connections=_int(env, "OBSERVA_MAX_CONNECTIONS", cls.max_connections),
         )
 
 

@@ -1,0 +1,249 @@
+"""Background jobs: heavy requests answered 202 now and computed later (``Prefer:
+respond-async``, RFC 7240; API.md "Jobs").
+
+A job is the HTTP request itself, kept in the store (``jobs`` table: method, path, content type,
+body): :class:`JobQueue` replays it through the application, in-process, exactly as a
+synchronous call would run (same validation, same engine call, same stored result), and records
+the answer: ``done`` with the response body (``result``) and a link to the stored resource
+(``result_url``), or ``failed`` with the status code and body of the error. So every heavy route
+(selections, calibrations, the CSV upload, routes added later) is a job with no code of its own,
+and a queue engine that carries jobs between machines later (e.g. procrastinate on PostgreSQL)
+needs only a task ``run_job(job_id)`` that calls :func:`execute` on a worker.
+
+Queued jobs survive a restart: at start, jobs left ``running`` by a process that died are
+queued again, and every queued job is resumed, oldest first. ``DELETE /v1/jobs/{id}`` cancels:
+a queued job never starts; a running one has its task cancelled, which kills its engine worker
+process (app.workers) at once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import contextlib
+import json
+import logging
+import time
+from typing import Any
+
+from starlette.types import ASGIApp, Message
+
+from app.job_store import JobStore
+from app.runner import JOB_PROGRESS, EngineRunner, in_thread
+
+logger = logging.getLogger("observa")
+
+#: The scope key marking a request replayed by a job (skips admission, 202 and idempotency).
+JOB_SCOPE_KEY = "observa.job"
+#: Least seconds between two progress writes of one job.
+PROGRESS_WRITE_PERIOD_S = 0.5
+
+
+def job_request(method: str, path: str, content_type: str, body: bytes) -> dict[str, Any]:
+    """The stored form of an HTTP request (no credentials: the key is added on replay)."""
+    return {
+        "method": method,
+        "path": path,
+        "content_type": content_type,
+        "body_b64": base64.b64encode(body).decode("ascii"),
+    }
+
+
+def operation_of(path: str) -> str:
+    """``/v1/calibrations/csv`` → ``calibrations/csv``."""
+    return path.removeprefix("/v1/")
+
+
+async def replay(
+    app: ASGIApp, request: dict[str, Any], api_key: str | None, job_id: str
+) -> tuple[int, bytes]:
+    """Run a stored request through ``app``; its status code and body."""
+    body = base64.b64decode(request["body_b64"])
+    headers = [
+        (b"content-type", str(request["content_type"]).encode("latin-1")),
+        (b"content-length", str(len(body)).encode()),
+    ]
+    if api_key:
+        headers.append((b"x-api-key", api_key.encode()))
+    path = str(request["path"])
+    scope = {
+        "type": "http",
+        "asgi": {"version": "3.0", "spec_version": "2.3"},
+        "http_version": "1.1",
+        "method": str(request["method"]),
+        "scheme": "http",
+        "path": path,
+        "raw_path": path.encode(),
+        "root_path": "",
+        "query_string": b"",
+        "headers": headers,
+        "client": ("job", 0),
+        "server": ("job", 0),
+        "state": {},
+        JOB_SCOPE_KEY: job_id,
+    }
+    delivered = False
+    status = 500
+    chunks: list[bytes] = []
+
+    async def receive() -> Message:
+        nonlocal delivered
+        if not delivered:
+            delivered = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        await asyncio.Event().wait()  # no disconnect: the job ends by cancellation only
+        raise AssertionError("unreachable")
+
+    async def send(message: Message) -> None:
+        nonlocal status
+        if message["type"] == "http.response.start":
+            status = int(message["status"])
+        elif message["type"] == "http.response.body":
+            chunks.append(message.get("body", b""))
+
+    await app(scope, receive, send)
+    return status, b"".join(chunks)
+
+
+def _parsed(body: bytes) -> Any:
+    try:
+        return json.loads(body)
+    except ValueError:
+        return body.decode("utf-8", "replace")
+
+
+class JobQueue:
+    """Runs queued jobs of one store, ``concurrency`` at once, in this server process."""
+
+    def __init__(
+        self,
+        app: ASGIApp,
+        jobs: JobStore,
+        runner: EngineRunner,
+        concurrency: int,
+        api_key: str | None,
+    ) -> None:
+        self.app = app
+        self.jobs = jobs
+        self.runner = runner
+        self.concurrency = concurrency
+        self.api_key = api_key
+        self._queue: asyncio.Queue[str] = asyncio.Queue()
+        self._running: dict[str, asyncio.Task[None]] = {}
+        self._consumers: list[asyncio.Task[None]] = []
+        self.draining = False
+
+    @property
+    def queued(self) -> int:
+        """Jobs waiting in this process."""
+        return self._queue.qsize()
+
+    @property
+    def running(self) -> int:
+        """Jobs being computed in this process."""
+        return len(self._running)
+
+    async def start(self) -> None:
+        """Resume the store's queued jobs and start the consumers."""
+        for job_id in await in_thread(self.jobs.recover):
+            self._queue.put_nowait(job_id)
+        self._consumers = [
+            asyncio.ensure_future(self._consume()) for _ in range(self.concurrency)
+        ]
+
+    async def submit(self, operation: str, request: dict[str, Any], key: str | None) -> str:
+        """Store a queued job and queue it here; its id."""
+        job_id = await in_thread(self.jobs.create, operation, request, key)
+        self._queue.put_nowait(job_id)
+        return job_id
+
+    async def cancel(self, job_id: str) -> dict[str, Any] | None:
+        """Cancel a job (queued: never starts; running: its engine worker is killed); the job
+        afterwards, or None if unknown."""
+        status = await in_thread(self.jobs.cancel_queued, job_id)
+        task = self._running.get(job_id)
+        if status == "running" and task is not None:
+            task.cancel()
+            await asyncio.wait([task], timeout=5.0)
+        return await in_thread(self.jobs.get, job_id)
+
+    async def _consume(self) -> None:
+        while not self.draining:
+            job_id = await self._queue.get()
+            if self.draining:
+                return  # stays queued in the store; resumed after the restart
+            if not await in_thread(self.jobs.claim, job_id):
+                continue  # cancelled while queued
+            task = asyncio.ensure_future(execute(self, job_id))
+            self._running[job_id] = task
+            try:
+                await asyncio.wait([task])
+            finally:
+                self._running.pop(job_id, None)
+
+    async def stop(self, grace_s: float) -> None:
+        """Stop taking jobs (queued ones stay queued in the store); let running ones finish for
+        ``grace_s`` seconds, then cancel them (back to ``queued``: resumed after a restart)."""
+        self.draining = True
+        running = list(self._running.values())
+        for consumer in self._consumers:  # they only wait; cancelling one leaves its job be
+            consumer.cancel()
+        if running:
+            _, late = await asyncio.wait(running, timeout=grace_s)
+            for task in late:
+                task.cancel()
+            if late:
+                await asyncio.wait(late, timeout=5.0)
+
+
+async def execute(queue: JobQueue, job_id: str) -> None:
+    """Run one claimed job and record its outcome (see module doc)."""
+    jobs = queue.jobs
+    request = await in_thread(jobs.request_of, job_id)
+    if request is None:
+        return
+    last_write = 0.0
+    writing: asyncio.Future[None] | None = None
+
+    def report(**progress: Any) -> None:
+        nonlocal last_write, writing
+        now = time.monotonic()
+        if now - last_write < PROGRESS_WRITE_PERIOD_S or (writing and not writing.done()):
+            return
+        last_write = now
+        writing = asyncio.ensure_future(in_thread(jobs.set_progress, job_id, progress))
+
+    token = JOB_PROGRESS.set(report)
+    try:
+        status, body = await replay(queue.app, request, queue.api_key, job_id)
+    except asyncio.CancelledError:
+        if queue.draining:
+            await asyncio.shield(in_thread(jobs.requeue, job_id))
+        else:
+            await asyncio.shield(in_thread(jobs.finish, job_id, "cancelled"))
+        raise
+    except Exception as exc:  # noqa: BLE001 - recorded on the job, logged
+        logger.exception("job %s failed", job_id)
+        await in_thread(
+            jobs.finish, job_id, "failed", error={"status_code": 500, "detail": repr(exc)}
+        )
+        return
+    finally:
+        JOB_PROGRESS.reset(token)
+        if writing is not None:
+            with contextlib.suppress(BaseException):
+                await asyncio.shield(writing)
+    parsed = _parsed(body)
+    if 200 <= status < 300:
+        result_id = parsed.get("id") if isinstance(parsed, dict) else None
+        url = f"{request['path']}/{result_id}" if isinstance(result_id, str) else None
+        await in_thread(jobs.finish, job_id, "done", result=parsed, result_url=url)
+    elif status == 503 and queue.draining:
+        await in_thread(jobs.requeue, job_id)  # refused by a stopping server: resume later
+    else:
+        error = {"status_code": status, "detail": _detail(parsed)}
+        await in_thread(jobs.finish, job_id, "failed", error=error)
+
+
+def _detail(parsed: Any) -> Any:
+    return parsed.get("detail", parsed) if isinstance(parsed, dict) else parsed
