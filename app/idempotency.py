@@ -45,11 +45,7 @@ class IdempotencyMiddleware:
         key = None
         if scope["type"] == "http" and scope.get("method") == "POST" and JOB_SCOPE_KEY not in scope:
             key = next((v for k, v in scope.get("headers", ()) if k == HEADER), None)
-        if (
-            key is None
-            or settings is None
-            or not key_accepted(settings, scope.get("headers", ()))
-        ):
+        if key is None or settings is None or not key_accepted(settings, scope.get("headers", ())):
             await self.app(scope, receive, send)
             return
         text = key.decode("latin-1").strip()

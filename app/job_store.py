@@ -177,9 +177,7 @@ class JobStore:
     def count(self, status: JobStatus) -> int:
         """Jobs in ``status``."""
         with self._sessions() as session:
-            return int(
-                session.scalar(select(func.count()).where(JobRow.status == status)) or 0
-            )
+            return int(session.scalar(select(func.count()).where(JobRow.status == status)) or 0)
 
     # ------------------------------------------------------------------ idempotency keys
     def begin_key(

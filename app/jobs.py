@@ -147,9 +147,7 @@ class JobQueue:
         """Resume the store's queued jobs and start the consumers."""
         for job_id in await in_thread(self.jobs.recover):
             self._queue.put_nowait(job_id)
-        self._consumers = [
-            asyncio.ensure_future(self._consume()) for _ in range(self.concurrency)
-        ]
+        self._consumers = [asyncio.ensure_future(self._consume()) for _ in range(self.concurrency)]
 
     async def submit(self, operation: str, request: dict[str, Any], key: str | None) -> str:
         """Store a queued job and queue it here; its id."""

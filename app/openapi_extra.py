@@ -39,6 +39,10 @@ def document_service_responses(document: dict[str, Any]) -> dict[str, Any]:
             continue
         for method, op in item.items():
             responses = op.setdefault("responses", {})
+            for code, response in responses.items():
+                content = response.get("content", {})
+                if code >= "400" and "text/html" in content:  # errors are JSON on every route
+                    content["application/json"] = content.pop("text/html")
             responses.setdefault(
                 "503", _json(_PROBLEM, "Saturated (heavy queue full) or stopping: retry later.")
             )

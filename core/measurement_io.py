@@ -124,6 +124,36 @@ def _number(text: str, line: int, column: str) -> float:
     return value
 
 
+def _naive_column(text: str, delimiter: str, at: int) -> int:
+    """1-based column of character position ``at`` of a line split at every delimiter."""
+    return text[:at].count(delimiter) + 1
+
+
+def _cells(text: str, line: int, delimiter: str, names: list[str] | None = None) -> list[str]:
+    """The cells of one line. A record is one line: a quoted field that spans lines (or is not
+    closed) and a field over the csv module's limit (128 KiB) are refused naming the line and
+    the column (``csv.Error`` is not a ValueError: left alone it would be a defect)."""
+
+    def name(column: int) -> str:
+        return names[column - 1] if names and column <= len(names) else f"#{column}"
+
+    try:
+        return next(csv.reader([text], delimiter=delimiter, strict=True), [])
+    except csv.Error as exc:
+        if "field limit" in str(exc):
+            fields = text.split(delimiter)
+            widest = max(range(len(fields)), key=lambda i: len(fields[i]))
+            raise MeasurementFileError(
+                f"a cell longer than {csv.field_size_limit()} characters", line, name(widest + 1)
+            ) from None
+        column = _naive_column(text, delimiter, max(text.find('"'), 0))
+        raise MeasurementFileError(
+            "a quoted cell is not closed on its line (cells cannot hold line breaks)",
+            line,
+            name(column),
+        ) from None
+
+
 def parse_measurements_csv(text: str) -> MeasurementSet:
     """Measurements from CSV text (module docstring for the format).
 
@@ -145,8 +175,9 @@ def parse_measurements_csv(text: str) -> MeasurementSet:
         raise MeasurementFileError("the file has no header line (q1..qn,measure,value1..)")
     header_line, header_text = numbered[0]
     delimiter = ";" if ("," not in header_text and ";" in header_text) else ","
-    rows = list(csv.reader([ln for _, ln in numbered], delimiter=delimiter))
-    header = [c for c in rows[0]]
+    header = _cells(header_text, header_line, delimiter)
+    labels = [h.strip() for h in header]
+    rows = [header] + [_cells(ln, line, delimiter, labels) for line, ln in numbered[1:]]
     q_cols, m_col, v_cols = _header(header, header_line)
     names = [h.strip() for h in header]
     if len(numbered) == 1:

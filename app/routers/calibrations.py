@@ -53,6 +53,7 @@ class Job:
     robust: str
     max_iterations: int
     name: str | None
+    time_limit_s: float | None = None
 
 
 def measurement_set(
@@ -98,7 +99,9 @@ async def run_job(
 ) -> CalibrationResponse:
     """Calibrate, store the calibrated robot and the result (committed), return the response."""
     with at():
-        result, analysis, note = await runner.run("calibration", _compute, job)
+        result, analysis, note = await runner.run_limited(
+            "calibration", job.time_limit_s, _compute, job
+        )
     robot = result.model.to_dict()
     if job.name is not None:
         robot["name"] = job.name
@@ -122,6 +125,11 @@ async def run_job(
     stored = finite_json(response.model_dump(mode="json"))
     await in_thread(store.put_result, "calibration", calibration_id, request, stored)
     return response
+
+
+def _limit(asked: float | None, most: float) -> float:
+    """A calibration's time limit: the asked one, at most (and by default) ``most``."""
+    return min(asked or most, most)
 
 
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
@@ -154,6 +162,7 @@ async def create_calibration(
         robust=body.robust,
         max_iterations=body.max_iterations,
         name=body.name,
+        time_limit_s=_limit(body.time_limit_s, settings.max_time_limit_s),
     )
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
     return await run_job(job, request, store, runner)
@@ -199,6 +208,10 @@ async def create_calibration_csv(
         float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
+    time_limit_s: Annotated[
+        float | None,
+        Form(gt=0, le=86_400, allow_inf_nan=False, description="Seconds (as in the JSON route)."),
+    ] = None,
 ) -> CalibrationResponse:
     """The same calibration as the JSON variant, from an uploaded CSV file of measurements."""
     model = await resolve_robot(RobotRef(robot_id=robot_id), store)
@@ -236,6 +249,7 @@ async def create_calibration_csv(
         robust=robust,
         max_iterations=max_iterations,
         name=None,
+        time_limit_s=_limit(time_limit_s, settings.max_time_limit_s),
     )
     request = {
         "robot_id": robot_id,

@@ -92,6 +92,14 @@ class CalibrationRequest(RobotRef):
         None, description="Held-out measurements; gives 'validation_rms_mm'."
     )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
+    time_limit_s: float | None = Field(
+        None,
+        gt=0,
+        le=86_400,
+        allow_inf_nan=False,
+        description="Stop the calibration after this many seconds (422 naming time_limit_s);"
+        " default and upper bound OBSERVA_MAX_TIME_LIMIT_S.",
+    )
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."
     )

@@ -39,7 +39,7 @@ class CandidatesRequest(RobotRef):
 
     model_config = with_example(_example)
 
-    count: int = Field(ge=1, description="Number of candidate poses wanted.")
+    count: int = Field(ge=1, strict=True, description="Number of candidate poses wanted.")
     measure: str = Field(
         "position",
         pattern=r"^(pose|position|x|y|z|[xyz]{2,12})$",
@@ -47,7 +47,11 @@ class CandidatesRequest(RobotRef):
         " single coordinates cycled over the candidates, e.g. 'xyz' (x, y, z, x, ...: the jig).",
     )
     seed: int | None = Field(
-        None, ge=0, le=2**63 - 1, description="Random seed (same seed, same candidates)."
+        None,
+        strict=True,
+        ge=0,
+        le=2**63 - 1,
+        description="Random seed (same seed, same candidates).",
     )
     box: Box | None = Field(None, description="Keep only poses whose TCP is inside this box (mm).")
 

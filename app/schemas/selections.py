@@ -42,7 +42,7 @@ class SelectionRequest(RobotRef):
     model_config = with_example(_example)
 
     candidates: list[Pose] = Field(min_length=1, description="The candidate poses (degrees).")
-    count: int = Field(ge=1, description="Number of poses to select (M).")
+    count: int = Field(ge=1, strict=True, description="Number of poses to select (M).")
     criterion: Criterion = Field(
         "D", description="'D' maximizes logdet (= O1 for fixed M), 'E' σ_L (O3), 'A' trace of C⁻¹."
     )
@@ -64,7 +64,9 @@ class SelectionRequest(RobotRef):
         description="Bound on the selection's work, seconds (capped by OBSERVA_MAX_TIME_LIMIT_S,"
         " which is also the default).",
     )
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="Random seed (reproducible).")
+    seed: int | None = Field(
+        None, strict=True, ge=0, le=2**63 - 1, description="Random seed (reproducible)."
+    )
 
 
 class Bound(BaseModel):

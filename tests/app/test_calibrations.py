@@ -179,4 +179,4 @@ def test_csv_errors_name_line_and_column(client: TestClient) -> None:
     )
     assert r.status_code == 404
     r = client.post("/v1/calibrations/csv", data={"robot_id": "seed"})
-    assert r.status_code == 422
+    assert r.status_code == 415  # a urlencoded form: the route takes multipart only
