@@ -33,10 +33,10 @@ class JobProgress(BaseModel):
 class Job(BaseModel):
     """A job: its state, progress and outcome."""
 
-    id: str
+    id: str = Field(description="The job's id.")
     operation: str = Field(description="The route it runs, e.g. 'selections'.")
-    status: JobState
-    progress: JobProgress
+    status: JobState = Field(description="queued, running, done, failed or cancelled.")
+    progress: JobProgress = Field(description="How far it is.")
     result: Any = Field(
         None, description="When done: the response body the synchronous call would have given."
     )
@@ -46,6 +46,6 @@ class Job(BaseModel):
     error: dict[str, Any] | None = Field(
         None, description="When failed: {'status_code', 'detail'} of the error answer."
     )
-    created_at: str | None = None
-    started_at: str | None = None
-    finished_at: str | None = None
+    created_at: str | None = Field(None, description="When it was accepted (ISO 8601, UTC).")
+    started_at: str | None = Field(None, description="When it started running.")
+    finished_at: str | None = Field(None, description="When it ended.")
