@@ -12,6 +12,10 @@ from app.version import __version__
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from app.serve import header_timeout_protocol
+    from app.settings import Settings
+
+    settings = Settings.from_env()
     uvicorn.run(
         "app.main:app",
         host=args.host,
@@ -19,6 +23,13 @@ def _serve(args: argparse.Namespace) -> int:
         reload=args.reload,
         workers=None if args.reload else args.workers,
         log_level=args.log_level,
+        # Hostile clients: idle keep-alive connections closed, late headers cut (app.serve),
+        # late bodies 408 (app.guards), at most max_connections at once (more: 503).
+        http=header_timeout_protocol(settings.header_timeout_s),
+        timeout_keep_alive=int(max(1, round(settings.keep_alive_s))),
+        limit_concurrency=settings.max_connections,
+        # The app's own grace (OBSERVA_SHUTDOWN_GRACE_S) ends running work; this is a backstop.
+        timeout_graceful_shutdown=int(settings.shutdown_grace_s) + 5,
     )
     return 0
 

@@ -31,7 +31,8 @@ from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import Any
 
-from app.errors import EngineDefect, EngineUnavailableError
+# Nothing heavy at import: a new worker imports this module first, and until it has run
+# _die_with_parent it would outlive a server killed meanwhile.
 
 #: ``PR_SET_PDEATHSIG`` of <linux/prctl.h>: the signal the kernel sends when the parent dies.
 PR_SET_PDEATHSIG = 1
@@ -85,6 +86,8 @@ def worker_main(
         try:
             conn.send(reply)
         except Exception as exc:  # noqa: BLE001 - an unpicklable value or exception
+            from app.errors import EngineDefect
+
             conn.send(("err", EngineDefect.of(exc)))
 
 
@@ -179,6 +182,8 @@ class WorkerPool:
     async def call(self, fn: Callable[[], Any]) -> Any:
         """``fn()`` in a worker process. Cancelling the awaiting task kills that worker (and
         starts a fresh one); a worker that dies raises :class:`EngineUnavailableError`."""
+        from app.errors import EngineUnavailableError
+
         if self.closed:
             raise EngineUnavailableError("the service is stopping; please retry")
         loop = asyncio.get_running_loop()

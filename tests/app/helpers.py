@@ -71,3 +71,14 @@ def raise_input(field: str) -> None:
     from core.errors import ModelError
 
     raise ModelError("expected a number", field=field)
+
+
+def burn(seconds: float) -> int:
+    """Spin the CPU for ``seconds`` (a stand-in for a long engine call in a worker process)."""
+    import time
+
+    end = time.monotonic() + seconds
+    n = 0
+    while time.monotonic() < end:
+        n += 1
+    return n
