@@ -178,15 +178,36 @@ async def _timeout(_request: Request, exc: EngineTimeoutError) -> JSONResponse:
     return JSONResponse(_detail(["body", "time_limit_s"], msg, "value_error"), status_code=422)
 
 
-#: Methods probed for a 405's ``Allow`` header.
+def _documented_methods(request: Request) -> list[str] | None:
+    """Methods of the documented path template this path belongs to, the most literal one
+    first (``/v1/calibrations/csv`` before ``/v1/calibrations/{calibration_id}``); None when
+    no documented template matches."""
+    import re
+
+    paths = request.app.openapi().get("paths", {})
+    best: tuple[int, list[str]] | None = None
+    for template, item in paths.items():
+        pattern = "^" + re.sub(r"\\{[^/]+?\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, request.url.path):
+            rank = template.count("{")
+            methods = sorted(m.upper() for m in item if m.upper() in _METHODS)
+            if best is None or rank < best[0]:
+                best = (rank, methods)
+    return None if best is None else best[1]
+
+
+#: Methods a 405's ``Allow`` may list.
 _METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
 
 
 def allowed_methods(request: Request) -> list[str]:
-    """Every method some route serves at this request's path (for a 405's ``Allow``); probed
-    through the router's own matching, so routers nested by ``include_router`` count too."""
+    """Every method served at this request's path, as documented (for a 405's ``Allow``);
+    else probed through the router's own matching (nested routers count too)."""
     from starlette.routing import Match
 
+    documented = _documented_methods(request)
+    if documented is not None:
+        return documented
     methods = set()
     for method in _METHODS:
         scope = {**request.scope, "method": method}

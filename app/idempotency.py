@@ -48,7 +48,7 @@ class IdempotencyMiddleware:
         if key is None or settings is None or not key_accepted(settings, scope.get("headers", ())):
             await self.app(scope, receive, send)
             return
-        text = key.decode("latin-1").strip()
+        text = key.decode("latin-1")
         if not text or len(text) > MAX_KEY_LENGTH:
             await send_json(
                 send,

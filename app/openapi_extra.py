@@ -8,6 +8,7 @@ import copy
 from typing import Any
 
 from app.heavy import HEAVY_PATHS
+from app.idempotency import MAX_KEY_LENGTH
 from app.schemas.jobs import JobAccepted
 
 _PROBLEM = {"$ref": "#/components/schemas/Problem"}
@@ -18,13 +19,16 @@ def _json(schema: dict[str, Any], description: str) -> dict[str, Any]:
     return {"description": description, "content": {"application/json": {"schema": schema}}}
 
 
-def _header_param(name: str, description: str, max_length: int) -> dict[str, Any]:
+def _header_param(name: str, description: str, max_length: int | None) -> dict[str, Any]:
+    schema: dict[str, Any] = {"type": "string"}
+    if max_length is not None:
+        schema.update(minLength=1, maxLength=max_length)
     return {
         "name": name,
         "in": "header",
         "required": False,
         "description": description,
-        "schema": {"type": "string", "maxLength": max_length},
+        "schema": schema,
     }
 
 
@@ -60,7 +64,7 @@ def document_service_responses(document: dict[str, Any]) -> dict[str, Any]:
                     "Idempotency-Key",
                     "Retry safely: a repeated request with this key gets the first answer"
                     " again; the key with a different request: 422.",
-                    200,
+                    MAX_KEY_LENGTH,
                 )
             )
             if path in HEAVY_PATHS:
@@ -68,8 +72,8 @@ def document_service_responses(document: dict[str, Any]) -> dict[str, Any]:
                     _header_param(
                         "Prefer",
                         "'respond-async' (RFC 7240): answer 202 at once and run as a job"
-                        " (GET /v1/jobs/{id}).",
-                        200,
+                        " (GET /v1/jobs/{id}); other preferences are ignored.",
+                        None,
                     )
                 )
                 responses["202"] = {

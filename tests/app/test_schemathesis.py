@@ -1,20 +1,26 @@
-"""A bounded schemathesis run against the committed openapi.json (in the test suite, not bench):
-every operation, a few generated cases each, served by the ASGI app in-process.
+"""A bounded schemathesis run over the app's OpenAPI document (equal to the committed
+openapi.json: test_openapi.py), in the test suite, not bench: every operation, a few generated
+cases each, served by the ASGI app in-process.
 
-Checks: no 5xx on any generated input, and responses that conform to the documented schema
-when the status is documented.
+Checks: every built-in check of schemathesis (no 5xx, documented status codes, content types,
+headers and bodies, negative data refused, authentication not ignored), on every operation,
+except "positive data accepted": a request can fit the schema and still be refused with the
+documented 422 for what a schema cannot say (six joint values for a six-joint stored robot, a
+count above the number of candidates). The app has an API key, so that the authentication
+check means something.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 import warnings
 from pathlib import Path
 
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
-from schemathesis.specs.openapi.checks import response_schema_conformance
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from app.main import create_app
 from app.settings import Settings
@@ -23,26 +29,34 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-ROOT = Path(__file__).resolve().parents[2]
 #: Generated cases per operation; raise it for a longer run (OBSERVA_SCHEMATHESIS_EXAMPLES=200).
 EXAMPLES = int(os.environ.get("OBSERVA_SCHEMATHESIS_EXAMPLES", "5"))
-schema = schemathesis.openapi.from_path(ROOT / "openapi.json")
+API_KEY = "schemathesis-key"
+_DIR = Path(tempfile.mkdtemp(prefix="observa-schemathesis-"))
+APP = create_app(
+    Settings(
+        database_url=f"sqlite:///{_DIR / 'observa.db'}",
+        engine_processes=False,
+        max_time_limit_s=0.2,
+        api_key=API_KEY,
+    )
+)
+schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 
 
 @pytest.fixture(scope="module")
-def started_app(tmp_path_factory):
-    path = tmp_path_factory.mktemp("schemathesis") / "observa.db"
-    app = create_app(
-        Settings(database_url=f"sqlite:///{path}", engine_processes=False, max_time_limit_s=0.2)
-    )
-    with TestClient(app):  # runs the lifespan: store open, examples stored
-        yield app
+def started_app():
+    with TestClient(APP):  # runs the lifespan: store open, examples stored, jobs started
+        yield APP
 
 
 @schema.parametrize()
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
-def test_api_never_fails_on_generated_input(case, started_app) -> None:
-    response = case.call(app=started_app)
-    assert response.status_code < 500, (case.method, case.path, response.text[:500])
-    if str(response.status_code) in case.operation.definition.raw.get("responses", {}):
-        response_schema_conformance(None, response, case)
+def test_api_conforms_on_generated_input(case, started_app) -> None:
+    # Generated keys repeat across unrelated bodies; a reused key is refused by design (422),
+    # which is history, not schema: idempotency is tested in test_jobs.py.
+    if case.headers:
+        case.headers.pop("Idempotency-Key", None)
+    case.call_and_validate(
+        headers={"X-API-Key": API_KEY}, excluded_checks=[positive_data_acceptance]
+    )
