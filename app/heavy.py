@@ -21,8 +21,10 @@ import anyio
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.deps import key_accepted
+from app.errors import EngineUnavailableError
 from app.jobs import JOB_SCOPE_KEY, JobQueue, job_request, operation_of
 from app.middleware import _settings
+from app.runner import HeavyLane
 
 #: POST routes that run as heavy work (and may run as jobs). Routes added later join here.
 HEAVY_PATHS = frozenset(
@@ -30,13 +32,17 @@ HEAVY_PATHS = frozenset(
 )
 #: Seconds a refused client is asked to wait (``Retry-After``).
 RETRY_AFTER_S = 5
+_RETRY = [(b"retry-after", str(RETRY_AFTER_S).encode())]
 
 
 @dataclass
 class Admission:
-    """Heavy requests in the service now (on ``app.state.admission``)."""
+    """Heavy requests in the service now (on ``app.state.admission``); ``gate`` lets at most
+    ``engine_workers`` synchronous ones into the application at once, the others wait as
+    bytes (not parsed, not validated: no memory or GIL spent on work that cannot run yet)."""
 
     inflight: int = 0
+    gate: HeavyLane | None = None
 
     def load(self, queue: JobQueue | None) -> int:
         """Synchronous heavy calls plus this process's queued and running jobs."""
@@ -128,7 +134,20 @@ async def run_until_disconnect(
                     return
 
         group.start_soon(watch)
-        await app(scope, replay_receive, tracking_send)
+        gate = scope["app"].state.admission.gate
+        if gate is None:
+            await app(scope, replay_receive, tracking_send)
+        else:
+            try:
+                await gate.acquire()
+            except EngineUnavailableError as exc:  # the server began stopping meanwhile
+                await send_json(send, 503, {"detail": str(exc)}, _RETRY)
+                group.cancel_scope.cancel()
+                return
+            try:
+                await app(scope, replay_receive, tracking_send)
+            finally:
+                gate.release()
         group.cancel_scope.cancel()
 
 
@@ -153,7 +172,7 @@ class HeavyRequestMiddleware:
         state = scope["app"].state
         admission: Admission = state.admission
         queue: JobQueue | None = getattr(state, "jobs", None)
-        retry = [(b"retry-after", str(RETRY_AFTER_S).encode())]
+        retry = _RETRY
         if queue is None or queue.draining or state.runner.lane.draining:
             await send_json(send, 503, {"detail": "the service is stopping; retry"}, retry)
             return

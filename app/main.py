@@ -43,7 +43,7 @@ from app.routers import (
     robots,
     selections,
 )
-from app.runner import EngineRunner, in_thread
+from app.runner import EngineRunner, HeavyLane, in_thread
 from app.schemas.common import V1_ERRORS
 from app.settings import Settings, get_settings
 from app.version import __version__
@@ -158,6 +158,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         runner.start()
         app.state.runner = runner
+        app.state.admission.gate = HeavyLane(active.engine_workers)
         queue = JobQueue(app, job_store, runner, active.engine_workers, active.api_key)
         app.state.jobs = queue
         await queue.start()
@@ -170,6 +171,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 return
             logger.info("stopping: heavy work has %.0f s to finish", active.shutdown_grace_s)
             runner.drain()
+            app.state.admission.gate.drain()
             stopping.append(asyncio.ensure_future(queue.stop(active.shutdown_grace_s)))
             loop.call_later(active.shutdown_grace_s, runner.kill_running)
 

@@ -6,10 +6,16 @@ store, waits for ``/readyz``, then prints the selection latency p50/p95/max, err
 ``/healthz`` latency p50/p95/max observed meanwhile. Targets: no errors; ``/healthz`` p95 under
 50 ms.
 
+Then the fairness figures: ``--queued`` (60) selections sent at once while ``/v1/fk`` is
+probed every 50 ms (target: fk p95 <= 100 ms; the heavy queue is bounded, the excess answered
+503), and the server's RSS (with its engine workers) before and after a burst of ``--burst``
+(200) selections.
+
 Usage::
 
     python3 bench/service.py [--clients 20] [--candidates 2000] [--count 60] [--rounds 1]
                              [--method auto] [--time-limit 10] [--engine-workers 2] [--threads]
+                             [--queued 60] [--burst 200] [--skip-load]
 """
 
 from __future__ import annotations
@@ -78,6 +84,67 @@ def probe(base: str, stop: Any, results: Any) -> None:
     results.put((latencies, errors))
 
 
+def rss_mb(pid: int) -> float:
+    """Resident memory of ``pid`` and its child processes (engine workers), MB (Linux /proc)."""
+    total = 0
+    pids = [pid]
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(stat[1]) == pid:
+                pids.append(int(entry.name))
+    for p in pids:
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1])
+        except OSError:
+            continue
+    return total / 1024
+
+
+def heavy_burst(base: str, body: dict[str, Any], n: int) -> tuple[dict[int, int], list[float]]:
+    """``n`` selections sent at once (one thread each) while /v1/fk is probed every 50 ms;
+    (status code counts, fk latencies s)."""
+    statuses: dict[int, int] = {}
+    lock = threading.Lock()
+    stop = threading.Event()
+    fk: list[float] = []
+
+    def one(seed: int) -> None:
+        with httpx.Client(base_url=base, timeout=600.0) as c:
+            try:
+                code = c.post("/v1/selections", json={**body, "seed": seed}).status_code
+            except httpx.HTTPError:
+                code = -1
+        with lock:
+            statuses[code] = statuses.get(code, 0) + 1
+
+    def fk_probe() -> None:
+        with httpx.Client(base_url=base, timeout=30.0) as c:
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                r = c.post("/v1/fk", json={"robot_id": "seed", "q": [[0.0] * 6, [10.0] * 6]})
+                if r.status_code == 200:
+                    fk.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+    prober = threading.Thread(target=fk_probe)
+    threads = [threading.Thread(target=one, args=(i,)) for i in range(n)]
+    for t in threads:
+        t.start()
+    time.sleep(0.5)  # the queue fills first
+    prober.start()
+    for t in threads:
+        t.join()
+    stop.set()
+    prober.join()
+    return statuses, fk
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=20)
@@ -88,6 +155,11 @@ def main() -> int:
     parser.add_argument("--time-limit", type=float, default=10.0)
     parser.add_argument("--engine-workers", type=int, default=2)
     parser.add_argument("--threads", action="store_true", help="engine in threads, not processes")
+    parser.add_argument(
+        "--queued", type=int, default=60, help="selections at once for the fk-behind figure"
+    )
+    parser.add_argument("--burst", type=int, default=200, help="heavy requests in the burst")
+    parser.add_argument("--skip-load", action="store_true", help="only the fk and burst figures")
     args = parser.parse_args()
 
     port = free_port()
@@ -162,6 +234,8 @@ def main() -> int:
                         with lock:
                             errors.append(repr(exc))
 
+        if args.skip_load:
+            return fairness(base, server.pid, body, args)
         prober.start()
         time.sleep(1.0)  # a few idle probes first
         t_start, wall_start = time.perf_counter(), time.time()
@@ -208,13 +282,34 @@ def main() -> int:
         )
         for e in errors[:5]:
             print("error:", e)
-        return 0 if not errors and health_errors == 0 else 1
+        code = fairness(base, server.pid, body, args)
+        return 0 if not errors and health_errors == 0 and code == 0 else 1
     finally:
         server.terminate()
         try:
             server.wait(timeout=20)
         except subprocess.TimeoutExpired:
             server.kill()
+
+
+def fairness(base: str, pid: int, body: dict[str, Any], args: argparse.Namespace) -> int:
+    """The fk-behind-selections figure (target fk p95 <= 100 ms) and RSS across a burst."""
+    statuses, fk = heavy_burst(base, body, args.queued)
+    ms = [1000 * x for x in fk]
+    print(
+        f"fk behind {args.queued} selections at once: {len(ms)} fk calls, latency ms p50 "
+        f"{percentile(ms, 50):.1f}  p95 {percentile(ms, 95):.1f}  max "
+        f"{max(ms) if ms else float('nan'):.1f} (target p95 <= 100); selection answers {statuses}"
+    )
+    before = rss_mb(pid)
+    statuses, fk = heavy_burst(base, body, args.burst)
+    after = rss_mb(pid)
+    ready = httpx.get(f"{base}/readyz", timeout=5.0).status_code
+    print(
+        f"burst of {args.burst} selections: answers {statuses}; RSS (server + engine workers) "
+        f"{before:.0f} MB before, {after:.0f} MB after; /readyz afterwards {ready}"
+    )
+    return 0 if fk and percentile(ms, 95) <= 100 else 1
 
 
 if __name__ == "__main__":

@@ -72,9 +72,10 @@ def _queue_state(request: Request) -> dict[str, int]:
     settings = state.settings
     jobs = getattr(state, "jobs", None)
     lane = state.runner.lane
+    gate = state.admission.gate
     return {
         "running": lane.running,
-        "waiting": lane.waiting,
+        "waiting": lane.waiting + (0 if gate is None else gate.waiting),
         "jobs_queued": 0 if jobs is None else jobs.queued,
         "load": state.admission.load(jobs),
         "capacity": settings.engine_workers + settings.max_queued,
