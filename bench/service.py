@@ -294,6 +294,14 @@ def main() -> int:
 
 def fairness(base: str, pid: int, body: dict[str, Any], args: argparse.Namespace) -> int:
     """The fk-behind-selections figure (target fk p95 <= 100 ms) and RSS across a burst."""
+    idle = []
+    with httpx.Client(base_url=base, timeout=30.0) as c:
+        for _ in range(20):
+            t0 = time.perf_counter()
+            c.post("/v1/fk", json={"robot_id": "seed", "q": [[0.0] * 6, [10.0] * 6]})
+            idle.append(1000 * (time.perf_counter() - t0))
+            time.sleep(0.05)
+    print(f"fk idle: p50 {percentile(idle, 50):.1f} ms  p95 {percentile(idle, 95):.1f} ms")
     statuses, fk = heavy_burst(base, body, args.queued)
     ms = [1000 * x for x in fk]
     print(
