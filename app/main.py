@@ -38,6 +38,7 @@ from app.routers import (
     compensation,
     fk,
     health,
+    iso9283,
     jobs,
     observability,
     robots,
@@ -89,7 +90,17 @@ def operation_id(route: APIRoute) -> str:
     return route.name
 
 
-_RESOURCES = (robots, fk, observability, candidates, selections, calibrations, compensation, jobs)
+_RESOURCES = (
+    robots,
+    fk,
+    observability,
+    candidates,
+    selections,
+    calibrations,
+    compensation,
+    iso9283,
+    jobs,
+)
 
 
 class ObservaAPI(FastAPI):

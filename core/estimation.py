@@ -9,11 +9,16 @@ Residual rows follow ``core.measurements.row_layout``: position rows ``p_model �
 (mm); orientation rows (kind ``pose``) ``δφ`` with ``R_model ≈ (I + [δφ]×) R_measured``
 (:func:`core.frames.rotation_error_rad`), whose derivative is the δφ block of E.
 
-Parameter set: by default every geometric parameter the measurements identify
+Parameter set: by default every geometric parameter the measurements identify at nominal
 (:func:`core.identifiability.identify`, preference for parameters near the tool). A model's
 nominal values can hide parameters that the real robot exposes (parallel axes at nominal, a TCP
-on the last axis), so after each fit the identifiability is checked again at the estimate and the
-fit is repeated while the identified set grows.
+on the last axis), so after the fit the identifiability is checked again at the estimate; the
+newly identifiable parameters are added only when an information criterion (BIC by default)
+says the model improves and the re-fit converges (:mod:`core.model_selection`), so a parameter
+that the data barely determine is not estimated and growth never ends unconverged.
+
+Every result carries a verdict, the misconfiguration findings and held-out figures
+(:mod:`core.assessment`) unless ``assess=False``.
 
 Statistics (Gauss–Markov at the solution): ``C = s² (J_wᵀ J_w)⁻¹`` with J_w the whitened E at
 the estimate and s = 1 when the noise is given (σ known), otherwise the residual estimate
@@ -41,23 +46,27 @@ import numpy as np
 import scipy.optimize
 import scipy.stats
 
+from core.assessment import with_assessment
 from core.blas import single_threaded_blas
 from core.calibration_problem import (
     CalibrationProblem,
     dependencies_at,
-    grown_parameters,
     least_squares_fit,
     mad_scale,
     measurement_residuals,
     rms,
 )
+from core.diagnostics import Finding
 from core.errors import EstimationError
 from core.identifiability import Dependency, identify
 from core.jacobian import error_propagation
 from core.measurement_set import MeasurementError, MeasurementSet
 from core.measurements import Noise
+from core.model_selection import Criterion, ModelSelection, select_for_problem
 from core.observability import predicted_rms_mm
 from core.robot import ANGLE_FIELDS, ModelError, RobotModel
+from core.validation import ValidationReport, ValidationSource, holdout_split
+from core.verdict import Verdict
 from core.vocabulary import ROBUST_LOSSES, Outcome, Status
 
 __all__ = [
@@ -76,8 +85,6 @@ __all__ = [
 ROBUST_SCALE = {"huber": 1.345, "cauchy": 2.385}
 #: Probability of the χ²_k quantile used to flag an outlier (3σ for one row).
 OUTLIER_PROBABILITY = 0.9973
-#: Re-fits allowed while the identified set grows.
-MAX_REFITS = 4
 #: Cauchy fits allowed while the robust scale shrinks to the noise level.
 MAX_ANNEALING = 8
 
@@ -123,8 +130,13 @@ class CalibrationResult(Outcome):
     Outcome fields (:class:`core.vocabulary.Outcome`): ``iterations``, Jacobian evaluations
     summed over all fits; ``status`` ``"converged"`` (every fit met a tolerance of
     ``least_squares``; also the property ``converged``) or ``"iteration_limit"`` (a fit used up
-    ``max_iterations``); ``message``; ``elapsed_s``; ``warnings`` (e.g. the identified set grew
-    at the estimate).
+    ``max_iterations``); ``message``; ``elapsed_s``; ``warnings`` (misconfiguration findings
+    first, then e.g. the identified set grew at the estimate).
+
+    selection : how the default parameter set was chosen (None for an explicit list).
+    verdict : good / acceptable / suspect / failed with reasons (:mod:`core.verdict`).
+    findings : misconfiguration detectors that fired (:mod:`core.diagnostics`).
+    validation_report : held-out figures (validation set, holdout part or k-fold CV), or None.
     """
 
     model: RobotModel
@@ -148,6 +160,10 @@ class CalibrationResult(Outcome):
     outliers: tuple[int, ...]
     sigma_scale: float
     reduced_chi2: float
+    selection: ModelSelection | None = None
+    verdict: Verdict | None = None
+    findings: tuple[Finding, ...] = ()
+    validation_report: ValidationReport | None = None
 
     @property
     def converged(self) -> bool:
@@ -247,6 +263,12 @@ def calibrate(
     robust: str = "none",
     validation: MeasurementSet | None = None,
     max_iterations: int = 100,
+    criterion: Criterion = "bic",
+    drop: bool = False,
+    holdout: float | None = None,
+    folds: int | None = None,
+    seed: int = 0,
+    assess: bool = True,
 ) -> CalibrationResult:
     """Estimate the geometric parameters from measurements (module docstring for the method).
 
@@ -262,6 +284,15 @@ def calibrate(
     robust : ``"none"``, ``"huber"`` or ``"cauchy"``.
     validation : held-out measurements for ``validation_rms_mm``.
     max_iterations : residual evaluations allowed per fit.
+    criterion : ``"bic"``, ``"aic"`` or ``"rank"``: what decides changes of the default
+        parameter set (:mod:`core.model_selection`).
+    drop : also drop parameters the criterion finds not worth estimating (default set only).
+    holdout : a fraction of ``measurements`` held out (seeded by ``seed``) as validation.
+    folds : k of a k-fold cross-validation of the chosen parameter set when no validation
+        measurements are given (None: none; the service asks for 5).
+    seed : the holdout split and the folds.
+    assess : add the verdict, the misconfiguration findings and the validation report
+        (:mod:`core.assessment`); False for the fit alone.
 
     Returns
     -------
@@ -272,8 +303,41 @@ def calibrate(
     EstimationError for caller mistakes, naming the field.
     """
     with single_threaded_blas():  # small dense problems: BLAS threads only contend
-        return _calibrate(
-            nominal, measurements, parameters, noise, robust, validation, max_iterations
+        source: ValidationSource = "validation"
+        if holdout is not None:
+            if validation is not None:
+                raise EstimationError(
+                    "give either 'validation' measurements or a 'holdout' fraction, not both",
+                    field="holdout",
+                )
+            _check_measurements(nominal, measurements, "measurements")
+            measurements, validation = holdout_split(measurements, holdout, seed)
+            source = "holdout"
+        result = _calibrate(
+            nominal,
+            measurements,
+            parameters,
+            noise,
+            robust,
+            validation,
+            max_iterations,
+            criterion,
+            drop,
+        )
+        if not assess:
+            return result
+        return with_assessment(
+            result,
+            nominal,
+            measurements,
+            parameters,
+            noise,
+            robust,
+            validation,
+            source,
+            folds,
+            seed,
+            max_iterations,
         )
 
 
@@ -288,6 +352,7 @@ class _Run:
     converged: bool = True
     messages: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    selection: ModelSelection | None = None
 
     def fit(self, prob: CalibrationProblem, loss: str, f_scale: float, max_iterations: int) -> None:
         """One least-squares fit of ``names`` from the current values; the values move."""
@@ -322,29 +387,38 @@ class _Statistics:
 
 
 def _fit_and_grow(
-    prob: CalibrationProblem, run: _Run, fixed: bool, max_iterations: int
+    prob: CalibrationProblem,
+    run: _Run,
+    fixed: bool,
+    max_iterations: int,
+    sigma_known: bool,
+    criterion: Criterion,
+    drop: bool,
 ) -> RobotModel:
-    """Plain least squares; unless the parameters were given, re-check the identifiability at
-    the estimate and re-fit while the identified set grows (at most ``MAX_REFITS`` times)."""
-    model = prob.nominal
-    for refit in range(MAX_REFITS + 1):
+    """Plain least squares; unless the parameters were given, the model selection decides
+    whether parameters identifiable at the estimate join the set (module docstring)."""
+    if fixed:
         run.fit(prob, "linear", 1.0, max_iterations)
-        model = prob.model_for(run.base)
-        if fixed:
-            break
-        all_names = model.parameter_names()
-        ident = identify(prob.whitened_jacobian(model, all_names), all_names)
-        if ident.rank <= len(run.names) or refit == MAX_REFITS:
-            break
-        grown = grown_parameters(prob, model, run.names, ident)
-        if not grown:
-            break
+        return prob.model_for(run.base)
+    selection, fits = select_for_problem(
+        prob, run.names, max_iterations, sigma_known, criterion=criterion, drop=drop
+    )
+    chosen = selection.fit
+    run.selection = selection
+    run.names = list(chosen.names)
+    run.base = chosen.state
+    run.iterations += sum(f.iterations for f in fits)
+    run.converged = chosen.converged  # rejected trials do not count
+    run.messages += [f.message for f in fits[:-1]] + [chosen.message]  # the chosen's last
+    grown = [
+        n for t in selection.trials[1:] if t.accepted and t.action == "grow" for n in t.changed
+    ]
+    if grown:
         run.warnings.append(
-            f"the measurements identify {ident.rank} parameters at the estimate but "
-            f"{len(run.names)} at the start; re-fitted with {grown} added"
+            "the measurements identify more parameters at the estimate than at the start; "
+            f"re-fitted with {grown} added ({criterion.upper()} improved)"
         )
-        run.names = run.names + grown
-    return model
+    return prob.model_for(run.base)
 
 
 def _robust_refit(
@@ -467,7 +541,7 @@ def _result(
     nominal, names, raw, s2 = prob.nominal, run.names, robust_fit.raw, stats.s2
     outliers = robust_fit.outliers
     deps, held = dependencies_at(prob, model, names)
-    if held:  # only possible with an explicit list
+    if held and run.selection is None:  # default set: the selection's trials say why
         run.warnings.append(f"identifiable but held at nominal (not in 'parameters'): {held}")
     before_pos, before_ori = prob.per_measurement(prob.raw_values(prob.values0))
     after_pos, after_ori = prob.per_measurement(raw)
@@ -491,6 +565,8 @@ def _result(
         f"estimated {len(names)} parameters from {len(prob.kinds)} measurements "
         f"({prob.n_rows} rows) in {len(run.messages)} fit(s): {run.messages[-1]}"
     )
+    if run.selection is not None and len(run.selection.trials) > 1:
+        message += f"; parameter set: {run.selection.describe()}"
     return CalibrationResult(
         model=model,
         estimates=_estimates(nominal, model, names, stats.std),
@@ -518,6 +594,7 @@ def _result(
         message=message,
         elapsed_s=time.perf_counter() - start,
         warnings=tuple(run.warnings),
+        selection=run.selection,
     )
 
 
@@ -529,6 +606,8 @@ def _calibrate(
     robust: str,
     validation: MeasurementSet | None,
     max_iterations: int,
+    criterion: Criterion = "bic",
+    drop: bool = False,
 ) -> CalibrationResult:
     """:func:`calibrate` in its steps: check, choose the parameters, fit (and grow the set),
     robust re-fit and outliers, statistics, result."""
@@ -538,7 +617,7 @@ def _calibrate(
     prob = CalibrationProblem(nominal, measurements, noise if noise is not None else Noise())
     names, fixed = _choose_parameters(prob, nominal, parameters)
     run = _Run(base=prob.values0.copy(), names=names)
-    model = _fit_and_grow(prob, run, fixed, max_iterations)
+    model = _fit_and_grow(prob, run, fixed, max_iterations, sigma_known, criterion, drop)
     dof = prob.n_rows - len(run.names)
     dof_factor = math.sqrt(prob.n_rows / dof) if dof > 0 else 1.0
     robust_fit = _robust_refit(prob, run, robust, sigma_known, dof_factor, max_iterations)
