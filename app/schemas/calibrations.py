@@ -110,7 +110,9 @@ class CalibrationRequest(RobotRef):
         description="k of the k-fold cross-validation reported when neither 'validation' nor "
         "'holdout' is given; null: none.",
     )
-    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'.")
+    seed: int = Field(
+        0, strict=True, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'."
+    )
     criterion: Literal["bic", "aic", "rank"] = Field(
         "bic",
         description="Criterion deciding changes of the default parameter set: 'bic', 'aic', or "

@@ -35,7 +35,9 @@ class IsoPosesRequest(RobotRef):
 
     model_config = with_example(_poses_example)
 
-    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of the working-space samples.")
+    seed: int = Field(
+        0, strict=True, ge=0, le=2**32 - 1, description="Seed of the working-space samples."
+    )
     box: Box | None = Field(
         None, description="Region of use: only samples whose TCP is inside count (mm)."
     )
