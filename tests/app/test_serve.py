@@ -1,0 +1,53 @@
+"""``observa serve`` against slow clients: half-sent headers are cut, a late body gets 408."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from .test_workers import ROOT, _free_port
+
+
+def test_slow_headers_are_cut_and_slow_bodies_get_408(tmp_path: Path) -> None:
+    port = _free_port()
+    env = {
+        **os.environ,
+        "OBSERVA_DATABASE_URL": f"sqlite:///{tmp_path / 'o.db'}",
+        "OBSERVA_ENGINE_PROCESSES": "0",
+        "OBSERVA_HEADER_TIMEOUT_S": "1",
+        "OBSERVA_BODY_TIMEOUT_S": "1",
+    }
+    server = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--log-level", "error"],
+        cwd=ROOT,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")  # never finished
+            t0 = time.monotonic()
+            assert s.recv(1024) == b""  # closed by the server
+            assert time.monotonic() - t0 < 5
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+            s.sendall(
+                b"POST /v1/fk HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                b"Content-Length: 100\r\n\r\n{"
+            )
+            answer = s.recv(4096)
+            assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
+    finally:
+        server.terminate()
+        server.wait(30)
