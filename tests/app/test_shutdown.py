@@ -24,7 +24,7 @@ def _serve(db: str, port: int) -> subprocess.Popen:
         **os.environ,
         "OBSERVA_DATABASE_URL": db,
         "OBSERVA_ENGINE_WORKERS": "1",
-        "OBSERVA_SHUTDOWN_GRACE_S": "1",
+        "OBSERVA_SHUTDOWN_GRACE_S": "0.05",
     }
     env.pop("OBSERVA_API_KEY", None)
     return subprocess.Popen(
@@ -75,9 +75,8 @@ def test_abandoned_calls_and_sigterm(tmp_path: Path) -> None:
             httpx.post(
                 f"{base}/v1/selections", json=body, headers={"Prefer": "respond-async"}
             ).json()["id"]
-            for _ in range(3)
+            for _ in range(6)
         ]
-        time.sleep(1.0)
         server.send_signal(signal.SIGTERM)
         # uvicorn re-raises the signal once it has shut down cleanly (the lifespan ran).
         assert server.wait(30) in (0, -signal.SIGTERM)
@@ -102,7 +101,7 @@ def test_abandoned_calls_and_sigterm(tmp_path: Path) -> None:
             if all(s in ("done", "failed", "cancelled") for s in jobs):
                 break
             time.sleep(0.5)
-        assert jobs == ["done"] * 3, jobs
+        assert jobs == ["done"] * 6, jobs
     finally:
         server.terminate()
         server.wait(30)
