@@ -61,6 +61,7 @@ class Job:
     name: str | None
     warnings: tuple[str, ...] = ()
     lines: tuple[int, ...] | None = None
+    time_limit_s: float | None = None
     holdout: float | None = None
     folds: int | None = None
     seed: int = 0
@@ -135,7 +136,9 @@ async def run_job(
 ) -> CalibrationResponse:
     """Calibrate, store the calibrated robot and the result (committed), return the response."""
     with at():
-        result, analysis, note = await runner.run("calibration", _compute, job)
+        result, analysis, note = await runner.run_limited(
+            "calibration", job.time_limit_s, _compute, job
+        )
     robot = result.model.to_dict()
     robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
     calibration_id = new_id()
@@ -177,6 +180,11 @@ async def run_job(
     return response
 
 
+def _limit(asked: float | None, most: float) -> float:
+    """A calibration's time limit: the asked one, at most (and by default) ``most``."""
+    return min(asked or most, most)
+
+
 @router.post("", response_model=CalibrationResponse, summary="Calibrate (JSON body)")
 @offloaded_body
 async def create_calibration(
@@ -209,6 +217,7 @@ async def create_calibration(
         max_iterations=body.max_iterations,
         name=body.name,
         warnings=tuple(unit_warnings),
+        time_limit_s=_limit(body.time_limit_s, settings.max_time_limit_s),
         holdout=body.holdout,
         folds=body.folds,
         seed=body.seed,
@@ -287,6 +296,10 @@ async def create_calibration_csv(
     allow_outside_limits: Annotated[
         bool, Form(description="Accept rows outside the joint limits (default: 422).")
     ] = False,
+    time_limit_s: Annotated[
+        float | None,
+        Form(gt=0, le=86_400, allow_inf_nan=False, description="Seconds (as in the JSON route)."),
+    ] = None,
     holdout: Annotated[
         float | None,
         Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
@@ -343,6 +356,7 @@ async def create_calibration_csv(
         name=None,
         warnings=tuple(unit_warnings),
         lines=table.lines,
+        time_limit_s=_limit(time_limit_s, settings.max_time_limit_s),
         holdout=holdout,
         folds=folds,
         seed=seed,

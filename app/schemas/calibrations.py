@@ -124,7 +124,9 @@ class CalibrationRequest(RobotRef):
         description="k of the k-fold cross-validation reported when neither 'validation' nor "
         "'holdout' is given; null: none.",
     )
-    seed: int = Field(0, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'.")
+    seed: int = Field(
+        0, strict=True, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'."
+    )
     criterion: Literal["bic", "aic", "rank"] = Field(
         "bic",
         description="Criterion deciding changes of the default parameter set: 'bic', 'aic', or "
@@ -139,6 +141,14 @@ class CalibrationRequest(RobotRef):
         False,
         description="Also estimate the joint compliances j{i}.compliance (µrad per N·m) the"
         " measurements identify; needs measurements with 'payload_kg'.",
+    )
+    time_limit_s: float | None = Field(
+        None,
+        gt=0,
+        le=86_400,
+        allow_inf_nan=False,
+        description="Stop the calibration after this many seconds (422 naming time_limit_s);"
+        " default and upper bound OBSERVA_MAX_TIME_LIMIT_S.",
     )
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."

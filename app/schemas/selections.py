@@ -64,7 +64,10 @@ class SelectionRequest(RobotRef, CellFields):
 
     candidates: list[Candidate] = Field(min_length=1, description="The candidate poses (degrees).")
     count: int | None = Field(
-        None, ge=1, description="Number of poses to select (M); or give 'target_rms_mm' (I)."
+        None,
+        ge=1,
+        strict=True,
+        description="Number of poses to select (M); or give 'target_rms_mm' (I).",
     )
     criterion: Criterion = Field(
         "D",
@@ -96,6 +99,7 @@ class SelectionRequest(RobotRef, CellFields):
     )
     seed: int | None = Field(
         None,
+        strict=True,
         ge=0,
         le=2**63 - 1,
         description="Seed of the search's random restarts; null means the default seed 0 (the"
