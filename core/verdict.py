@@ -15,7 +15,10 @@ chi2                  σ given: ``ν·χ²_red ~ χ²_ν`` (ν = inlier rows −
 outliers              measurements whose position residual, squared and summed over its k
                       coordinates, exceeds ``s²·χ²_k(0.9973)`` (3σ rule); more than the
                       :data:`OUTLIER_CONFIDENCE` binomial quantile of chance exceedances: major
-                      (minor under a robust loss, which down-weighted them).
+                      (minor under a robust loss, which down-weighted them). A robust fit that
+                      flags more than :data:`MAX_OUTLIER_FRACTION` of the measurements: fatal
+                      (gross errors are rare: a misfit makes "outliers" of what it cannot
+                      explain; under least squares the χ² check says it).
 conditioning          condition number of the whitened Jacobian E_w at the estimate *after scaling
                       each column to unit norm* (the column-scaled condition number: it does not
                       depend on units, mm against rad). Rule of thumb: < :data:`CONDITION_LIMIT`
@@ -33,6 +36,11 @@ validation            held-out error (:mod:`core.validation`): after ≥ before:
                       validation data from other conditions).
 misconfiguration      any warning of :mod:`core.diagnostics`: major.
 ====================  ============================================================================
+
+This is the one judge of a calibration: a model that is graded *failed* (or did not converge)
+is not for use, and the service does not store it as a robot (:attr:`Verdict.usable`). When the
+fit itself is the problem (χ² or outliers major or fatal), :func:`what_to_check` lists the usual
+set-up mistakes (:data:`LIKELY_CAUSES`).
 """
 
 from __future__ import annotations
@@ -66,6 +74,19 @@ FAILED_CHI2 = 100.0
 OUTLIER_PROBABILITY = 0.9973
 #: Confidence of the binomial bound on chance exceedances of the outlier limit.
 OUTLIER_CONFIDENCE = 0.999
+#: More flagged measurements than this share are a misfit, not blunders (fatal).
+MAX_OUTLIER_FRACTION = 0.2
+#: What to check when the model does not fit (the usual set-up mistakes).
+LIKELY_CAUSES = (
+    "units: lengths in mm and angles in degrees (radians or metres give residuals like these)",
+    "joint order and signs: q1 is the base joint, each reading in the model's sense and zero",
+    "measure frame: values in the robot's base frame (a tracker in its own frame needs the"
+    " base.* parameters identified), and x/y/z/position/pose as the rows were measured",
+    "the robot: the nominal model of this robot (robot_id), with the tool that was measured",
+    "the noise figure, if it was given: σ is one standard deviation per coordinate",
+)
+#: Checks that say the model does not explain the measurements.
+_FIT_CHECKS = ("chi2", "outliers")
 #: Column-scaled condition number of E_w: rule of thumb for a well-posed calibration.
 CONDITION_LIMIT = 100.0
 #: Column-scaled condition number beyond which some parameter combination is barely determined.
@@ -103,6 +124,27 @@ class Verdict(Outcome):
     grade: Grade
     reasons: tuple[str, ...]
     checks: tuple[Check, ...]
+
+    @property
+    def usable(self) -> bool:
+        """Whether the calibrated model is for use: converged and not graded failed."""
+        return self.grade != "failed"
+
+
+def what_to_check(verdict: Verdict) -> str | None:
+    """One sentence when the fit does not explain the measurements (a χ² or outlier check major
+    or fatal): those checks' reasons and :data:`LIKELY_CAUSES`; None otherwise."""
+    bad = [
+        c.reason
+        for c in verdict.checks
+        if c.name in _FIT_CHECKS and _RANK[c.severity] >= _RANK["major"]
+    ]
+    if not bad:
+        return None
+    return (
+        f"the calibrated model does not fit the measurements: {'; '.join(bad)}. Check "
+        + "; ".join(f"({i}) {c}" for i, c in enumerate(LIKELY_CAUSES, start=1))
+    )
 
 
 def _names(items: Sequence[str]) -> str:
@@ -205,6 +247,15 @@ def check_outliers(
     allowed = int(scipy.stats.binom.ppf(OUTLIER_CONFIDENCE, n, 1.0 - OUTLIER_PROBABILITY))
     count = len(flagged) if robust else beyond.size
     listed = list(flagged) if robust else [int(i) for i in beyond]
+    if robust and n and count > MAX_OUTLIER_FRACTION * n:
+        return Check(
+            "outliers",
+            "fatal",
+            float(count),
+            MAX_OUTLIER_FRACTION * n,
+            f"{count} of {n} measurements are flagged as outliers (more than"
+            f" {MAX_OUTLIER_FRACTION:.0%}): a misfit, not gross errors",
+        )
     if count <= allowed:
         return Check(
             "outliers",
@@ -229,7 +280,8 @@ def check_outliers(
         float(count),
         float(allowed),
         f"{count} measurements lie beyond 3σ of the fit (indices {where}), more than chance "
-        f"gives ({allowed}): gross errors pull the fit; use robust='huber' or remove them",
+        f"gives ({allowed}): gross errors pull the fit; use a robust loss (robust='cauchy') or"
+        " remove them",
     )
 
 

@@ -30,15 +30,16 @@ from app.runner import EngineRunner, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
 from app.schemas.observability import ObservabilityResponse
-from core.diagnosis import misfit_reasons, misfit_warning, position_residuals_mm
 from core.errors import InputError as CoreInputError
 from core.estimation import DEFAULT_ROBUST, CalibrationResult, calibrate
 from core.measurement_io import parse_measurement_table
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise as CoreNoise
 from core.model_selection import Criterion
+from core.residual_structure import signed_position_residuals
 from core.robot import RobotModel
 from core.validation import holdout_mask
+from core.verdict import Verdict, what_to_check
 
 router = APIRouter(prefix="/v1/calibrations", tags=["calibrations"])
 
@@ -144,17 +145,20 @@ async def run_job(
     calibration_id = new_id()
     notes = [*job.warnings, *(() if note is None else (note,))]
     fitted = job.fitted()  # a holdout part is not fitted
-    reasons = misfit_reasons(
-        result.reduced_chi2, job.noise is not None, len(result.outliers), len(fitted)
-    )
-    if reasons:
-        notes.append(misfit_warning(reasons))
+    verdict = result.verdict
+    advice = None if verdict is None else what_to_check(verdict)
+    if advice is not None:
+        notes.append(advice)
     robot_id: str | None = f"cal-{calibration_id}"
-    if result.converged and not reasons:
+    if result.converged and (verdict is None or verdict.usable):
         await in_thread(store.put_robot, robot, robot_id, "calibration")
     else:
-        robot_id = None  # a model that did not converge or does not fit is not for use
-        why = "did not converge" if not result.converged else "does not fit the measurements"
+        robot_id = None  # the one judge (core.verdict) says the model is not for use
+        why = (
+            "did not converge"
+            if not result.converged
+            else "is graded failed (" + "; ".join(_fatal(verdict)) + ")"
+        )
         notes.append(
             f"the calibrated model {why}: it is not stored as a robot (no robot_id); fix the"
             " set-up and calibrate again"
@@ -172,12 +176,17 @@ async def run_job(
         robust=job.robust,
         analysis=analysis,
         notes=notes,
-        residual_xyz_mm=position_residuals_mm(result.model, job.measurements.subset(fitted)),
+        residual_xyz_mm=signed_position_residuals(result.model, job.measurements.subset(fitted)),
         lines=None if job.lines is None else [job.lines[i] for i in fitted],
     )
     stored = finite_json(response.model_dump(mode="json"))
     await in_thread(store.put_result, "calibration", calibration_id, request, stored)
     return response
+
+
+def _fatal(verdict: Verdict | None) -> list[str]:
+    """The names of the checks that failed the calibration."""
+    return [] if verdict is None else [c.name for c in verdict.checks if c.severity == "fatal"]
 
 
 def _limit(asked: float | None, most: float) -> float:

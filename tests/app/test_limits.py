@@ -112,3 +112,20 @@ def test_a_calibration_that_did_not_converge_is_not_stored_as_a_robot(client) ->
     good = client.post("/v1/calibrations", json={**body, "max_iterations": 100}).json()
     assert good["converged"] and good["robot_id"] == f"cal-{good['id']}"
     assert client.get(f"/v1/robots/{good['robot_id']}").status_code == 200
+
+
+def test_a_suspect_calibration_is_stored_and_says_what_to_check(client) -> None:
+    """σ stated 4× too small, least squares: the verdict is suspect, not failed (core.verdict
+    is the one judge), so the calibrated robot is stored, with the usual causes to check.
+    (Under the robust default most measurements would be flagged: failed, not stored.)"""
+    meas = jig_measurements(candidates(client, 60, "position", seed=3), 0.02, seed=1)
+    noise = {"position_mm": 0.005}
+    body = {"robot_id": "seed", "measurements": meas, "noise": noise, "robust": "none"}
+    out = client.post("/v1/calibrations", json=body).json()
+    assert out["verdict"]["grade"] == "suspect"
+    assert out["robot_id"] == f"cal-{out['id']}"
+    assert any("the noise figure" in w for w in out["warnings"])
+    assert client.get(f"/v1/robots/{out['robot_id']}").status_code == 200
+    robust = client.post("/v1/calibrations", json={**body, "robust": "cauchy"}).json()
+    assert robust["verdict"]["grade"] == "failed" and robust["robot_id"] is None
+    assert any("not stored as a robot" in w for w in robust["warnings"])

@@ -16,14 +16,18 @@ from core.validation import ValidationReport, cross_validate, validate
 from core.verdict import (
     CHI2_PROBABILITY,
     CONDITION_LIMIT,
+    LIKELY_CAUSES,
+    MAX_OUTLIER_FRACTION,
     assess,
     check_chi2,
     check_conditioning,
     check_correlation,
+    check_outliers,
     check_significance,
     check_validation,
     grade_of,
     scaled_condition_number,
+    what_to_check,
 )
 
 NOMINAL = load_example("seed", "nominal")
@@ -178,3 +182,40 @@ def test_held_base_with_offset_leaves_a_bias():
     res = calibrate(NOMINAL, ms, parameters=names, noise=NOISE)
     v = assess(res, ms, NOISE)
     assert _checks(v)["residual_structure"] == "major", v.reasons
+
+
+# --- the one judge: usable or not, and what to check (formerly core.diagnosis) ---------------
+def test_a_right_set_up_is_usable_and_wrong_ones_fail_with_what_to_check():
+    """Radians given as degrees and a wrong joint order fail under plain least squares and
+    under a robust loss (which must not hide the misfit by flagging everything)."""
+    q = np.random.default_rng(2).uniform(-100, 100, size=(60, 6))
+    noise = Noise(position_mm=0.02)
+    ms = simulate_measurements(REAL, q, "position", noise, seed=1)
+    good = calibrate(NOMINAL, ms, noise=noise)
+    assert good.verdict.usable and what_to_check(good.verdict) is None
+    as_radians = MeasurementSet(np.radians(ms.q_deg), ms.kinds, ms.values)
+    swapped = MeasurementSet(ms.q_deg[:, [0, 2, 1, 3, 4, 5]], ms.kinds, ms.values)
+    for data in (as_radians, swapped):
+        for robust in ("none", "cauchy"):
+            verdict = calibrate(NOMINAL, data, noise=noise, robust=robust).verdict
+            assert verdict.grade == "failed" and not verdict.usable, robust
+            advice = what_to_check(verdict)
+            assert advice is not None and all(c in advice for c in LIKELY_CAUSES)
+
+
+def test_most_measurements_flagged_is_a_misfit_not_blunders():
+    residuals = np.zeros((60, 3))
+    allowed = check_outliers(residuals, 0.02, list(range(5)), robust=True)
+    assert allowed.severity == "minor"  # more than chance, fewer than the misfit share
+    flagged = int(MAX_OUTLIER_FRACTION * 60) + 1
+    misfit = check_outliers(residuals, 0.02, list(range(flagged)), robust=True)
+    assert misfit.severity == "fatal" and f"{flagged} of 60" in misfit.reason
+    at_share = check_outliers(residuals, 0.02, list(range(int(MAX_OUTLIER_FRACTION * 60))), True)
+    assert at_share.severity == "minor"
+
+
+def test_a_suspect_fit_is_usable_and_says_what_to_check():
+    """σ stated 4× too small: χ² major (suspect), the model is still for use, with advice."""
+    verdict = calibrate(NOMINAL, CLEAN, noise=Noise(position_mm=0.005)).verdict
+    assert verdict.grade == "suspect" and verdict.usable
+    assert "noise figure" in what_to_check(verdict)
