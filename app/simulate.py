@@ -109,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             outlier_fraction=args.gross / len(plan.ids),
             outlier_mm=args.gross_mm if args.gross else 0.0,
+            # a plan's payload_kg column: each row measured under its payload (deflection of a
+            # compliant robot, and the column carried into the output for the calibration)
+            payload_kg=plan.payload_kg if np.any(plan.payload_kg > 0) else None,
         )
         text = format_measurements_csv(sim.measurements, ids=plan.ids)
         if args.out == "-":

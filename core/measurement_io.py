@@ -373,7 +373,36 @@ def format_measurements_csv(measurements: MeasurementSet, ids: Sequence[str] | N
     return out.getvalue()
 
 
-def format_plan_csv(ids: Sequence[str], q_deg: np.ndarray, kinds: str | Sequence[str]) -> str:
+def expand_payloads(
+    ids: Sequence[str], payload_kg: Sequence[Sequence[float]]
+) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The measuring rows of poses to be measured under K payloads each (a plan, a simulation).
+
+    Returns ``(pose, row_ids, row_kg)``: for each row the index of its pose (array (N·K,)), its
+    id (the pose id when K = 1, else ``<id>.p1 … <id>.pK``) and its payload (kg, (N·K,)).
+    Raises MeasurementFileError unless every pose has the same K ≥ 1 masses ≥ 0 kg.
+    """
+    loads = [[float(m) for m in row] for row in payload_kg]
+    if len(loads) != len(ids) or len({len(row) for row in loads}) != 1 or not loads[0]:
+        raise MeasurementFileError("payload_kg: expected the same K ≥ 1 payloads per pose")
+    if not all(math.isfinite(m) and m >= 0 for row in loads for m in row):
+        raise MeasurementFileError("payload_kg: expected masses ≥ 0 kg")
+    k = len(loads[0])
+    pose = np.repeat(np.arange(len(ids)), k)
+    row_ids = [
+        str(ids[i]) if k == 1 else f"{ids[i]}.p{j}"
+        for i in range(len(ids))
+        for j in range(1, k + 1)
+    ]
+    return pose, row_ids, np.asarray(loads, dtype=float).reshape(-1)
+
+
+def format_plan_csv(
+    ids: Sequence[str],
+    q_deg: np.ndarray,
+    kinds: str | Sequence[str],
+    payload_kg: Sequence[Sequence[float]] | None = None,
+) -> str:
     """A measuring plan: the upload's CSV columns ``id,q1..qn,measure,value1..value6``, one row
     per pose in the given (measuring) order, every value cell empty.
 
@@ -382,6 +411,8 @@ def format_plan_csv(ids: Sequence[str], q_deg: np.ndarray, kinds: str | Sequence
     ids : one unique id per pose.
     q_deg : array, shape (N, n), joint commands in degrees.
     kinds : the measurement kind of every pose, or one for all.
+    payload_kg : optional, per pose the K payloads (kg) to measure it with: the plan gains the
+        ``payload_kg`` column and K rows per pose, with ids ``<id>.p1 … <id>.pK`` when K > 1.
     """
     q = np.asarray(q_deg, dtype=float)
     if q.ndim != 2 or q.shape[0] == 0 or not np.all(np.isfinite(q)):
@@ -390,9 +421,14 @@ def format_plan_csv(ids: Sequence[str], q_deg: np.ndarray, kinds: str | Sequence
     kind_arr = check_kinds(kinds, q.shape[0])
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(_columns(q.shape[1], True))
-    for i in range(q.shape[0]):
-        writer.writerow([names[i]] + [repr(float(v)) for v in q[i]] + [str(kind_arr[i])] + [""] * 6)
+    writer.writerow(_columns(q.shape[1], True, payload_kg is not None))
+    if payload_kg is None:
+        pose, row_ids, masses = np.arange(q.shape[0]), names, None
+    else:
+        pose, row_ids, masses = expand_payloads(names, payload_kg)
+    for r, i in enumerate(pose):
+        cells = [row_ids[r]] + [repr(float(v)) for v in q[i]] + [str(kind_arr[i])] + [""] * 6
+        writer.writerow(cells if masses is None else [*cells, repr(float(masses[r]))])
     return out.getvalue()
 
 

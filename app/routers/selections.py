@@ -181,7 +181,9 @@ async def create_selection(
         cell_out["order"] = order_out(order, [ids[i] for i in chosen])
     sequence = [chosen[k] for k in order.order.tolist()]
     cell_out["poses"] = [
-        {"id": ids[i], "q": q[i].tolist(), "measure": str(kinds[i])} for i in sequence
+        {"id": ids[i], "q": q[i].tolist(), "measure": str(kinds[i])}
+        | ({} if payload is None else {"payload_kg": payload[i]})
+        for i in sequence
     ]
     cell_out["warnings"] = [*unit_warnings, *base.get("warnings", [])]
     out = base | {"selected_index": chosen, "n_candidates": len(ids)}
@@ -206,6 +208,13 @@ def _payload_table(body: SelectionRequest) -> list[list[float]] | None:
                 f"expected {k} payload(s), as the other candidates, got {len(row)}",
             )
     return [[0.0] * k if row is None else row for row in rows]
+
+
+def _masses(stored: float | list[float] | None) -> list[float]:
+    """A stored pose's payloads as a list (kg; none stored: one row without payload)."""
+    if stored is None:
+        return [0.0]
+    return [float(stored)] if isinstance(stored, int | float) else [float(m) for m in stored]
 
 
 @router.get("", response_model=StoredList, summary="List stored selections")
@@ -293,8 +302,12 @@ async def get_plan(selection_id: ResultId, store: StoreDep) -> Response:
     poses = result.get("poses") or []
     if not poses:
         raise NotFoundError(f"selection {selection_id!r} was stored without its poses (older)")
+    loads = [p.get("payload_kg") for p in poses]
     text = format_plan_csv(
-        [p["id"] for p in poses], np.array([p["q"] for p in poses]), [p["measure"] for p in poses]
+        [p["id"] for p in poses],
+        np.array([p["q"] for p in poses]),
+        [p["measure"] for p in poses],
+        payload_kg=None if all(m is None for m in loads) else [_masses(m) for m in loads],
     )
     return Response(
         text,

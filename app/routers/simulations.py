@@ -17,7 +17,7 @@ from app.limits import checked_poses
 from app.runner import in_thread
 from app.schemas.common import Pose, RobotRef
 from app.schemas.simulations import SimulationRequest, SimulationResponse
-from core.measurement_io import format_measurements_csv
+from core.measurement_io import expand_payloads, format_measurements_csv
 from core.measurements import Noise as CoreNoise
 from core.robot import RobotModel, example_names, load_example
 from core.simulation import Perturbation, perturbed_robot, simulate
@@ -33,15 +33,26 @@ def simulated_measurements(
     seed: int | None,
     gross_count: int,
     gross_mm: float,
+    payload_kg: np.ndarray | None = None,
 ) -> tuple[Any, np.ndarray]:
-    """``core.simulation.simulate`` with ``gross_count`` blunders: (measurements, gross mask)."""
+    """``core.simulation.simulate`` with ``gross_count`` blunders, each row under its payload
+    (kg, (N,), or None): (measurements, gross mask)."""
     n = q.shape[0]
     if gross_count > n:
         raise InputError(
             ("body", "gross_errors", "count"),
             f"{gross_count} gross errors asked for, but there are only {n} measurements",
         )
-    sim = simulate(real, q, kinds, noise, seed, gross_count / n, gross_mm if gross_count else 0.0)
+    sim = simulate(
+        real,
+        q,
+        kinds,
+        noise,
+        seed,
+        gross_count / n,
+        gross_mm if gross_count else 0.0,
+        payload_kg=payload_kg,
+    )
     return sim.measurements, sim.gross
 
 
@@ -61,13 +72,25 @@ async def _real_robot(body: SimulationRequest, nominal: RobotModel, store: Any) 
     )
 
 
-async def _poses(body: SimulationRequest, store: Any) -> list[Pose]:
+async def _poses(body: SimulationRequest, store: Any) -> tuple[list[Pose], np.ndarray | None]:
+    """The poses to measure, one per row, and each row's payload (kg; None: no payloads). A
+    stored selection's pose with K payloads is K rows (ids ``<id>.p1 …``, as in its plan.csv)."""
     if body.poses is not None:
-        return body.poses
+        return body.poses, None
     stored = await in_thread(store.get_result, "selection", body.selection_id)
     if stored is None:
         raise NotFoundError(f"selection_id: no stored selection with id {body.selection_id!r}")
-    return [Pose(**p) for p in stored.get("poses") or []]
+    saved = stored.get("poses") or []
+    poses = [Pose(id=p["id"], q=p["q"], measure=p["measure"]) for p in saved]
+    loads = [p.get("payload_kg") for p in saved]
+    if all(m is None for m in loads):
+        return poses, None
+    masses = [[0.0] if m is None else m if isinstance(m, list) else [m] for m in loads]
+    row_pose, row_ids, row_kg = expand_payloads(
+        [p.id or str(i) for i, p in enumerate(poses)], masses
+    )
+    rows = [poses[i].model_copy(update={"id": row_ids[r]}) for r, i in enumerate(row_pose)]
+    return rows, row_kg
 
 
 @router.post(
@@ -89,7 +112,7 @@ async def create_simulation(
             ("body", "real"),
             f"the 'real' robot has {real.n_joints} joints, the nominal {nominal.n_joints}",
         )
-    poses = await _poses(body, store)
+    poses, payload_kg = await _poses(body, store)
     where = "poses" if body.poses is not None else "selection_id"
     check_count(len(poses), settings.max_candidates, ("body", where), "poses")
     ids, q, kinds = pose_arrays(nominal, poses, where)
@@ -106,6 +129,7 @@ async def create_simulation(
             body.seed,
             0 if gross is None else gross.count,
             0.0 if gross is None else float(gross.size_mm),
+            payload_kg,
         )
     if body.format == "csv":
         return Response(

@@ -216,11 +216,12 @@ class SelectionResponse(BaseModel):
     id: str = Field(description="Id of the stored selection (GET /v1/selections/{id}).")
     selected: list[str] = Field(description="Ids of the selected candidates, in selection order.")
     selected_index: list[int] = Field(description="Their positions in the 'candidates' list.")
-    poses: list[Pose] = Field(
+    poses: list[Candidate] = Field(
         default_factory=list,
-        description="The selected poses (id, q, measure) in measuring order: a short joint-space"
-        " path from home (all joints 0); GET /v1/selections/{id}/plan.csv is this as a CSV to"
-        " fill in.",
+        description="The selected poses (id, q, measure, and payload_kg when the candidates"
+        " carried payloads) in measuring order: a short joint-space path from home (all joints"
+        " 0); GET /v1/selections/{id}/plan.csv is this as a CSV to fill in (one row per pose"
+        " and payload).",
     )
     indices: Indices = Field(description="Indices of the selected poses' identified columns.")
     bound: Bound | None = Field(description="Optimality certificate, when one was computed.")
@@ -240,11 +241,6 @@ class SelectionResponse(BaseModel):
     count: int = Field(description="Poses selected.")
     n_candidates: int = Field(description="Candidates given.")
     warnings: list[str] = Field(description="Anything the client should know.")
-    poses: list[Pose] = Field(
-        default_factory=list,
-        description="The selected poses with q, in measuring order (selection order without "
-        "'order').",
-    )
     rejected: list[Rejected] | None = Field(
         None, description="Candidates the cell cannot measure, with the first failing reason."
     )

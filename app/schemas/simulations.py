@@ -124,6 +124,7 @@ class SimulationResponse(BaseModel):
         """The response of simulated ``measurements`` (core.simulation) with their ``ids``, the
         ``real`` robot behind them and the ``gross`` mask (N,) of blunders."""
         items = []
+        payload = measurements.payload_kg if measurements.has_payload else None
         for i in range(measurements.n_measurements):
             value = measurements.value_list(i)
             items.append(
@@ -132,6 +133,7 @@ class SimulationResponse(BaseModel):
                     q=measurements.q_deg[i].tolist(),
                     measure=str(measurements.kinds[i]),
                     value=value[0] if len(value) == 1 else value,
+                    payload_kg=float(payload[i]) if payload is not None else None,
                 )
             )
         return cls(

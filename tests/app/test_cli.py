@@ -153,3 +153,34 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         cli.main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out.strip() == f"observa {__version__}"
+
+
+def test_simulate_measures_a_plan_under_its_payloads(tmp_path) -> None:
+    """A plan with a payload_kg column: each row measured under its payload (a compliant
+    'real' robot deflects), the column carried into the output."""
+    import json
+    from dataclasses import replace
+
+    import numpy as np
+
+    from core.compliance import model_loads, robot_forward_kinematics
+    from core.measurement_io import format_plan_csv, parse_measurement_table
+    from core.robot import load_example
+
+    real = load_example("puma560", "real")
+    real = replace(real, joints=tuple(replace(j, compliance=20.0) for j in real.joints))
+    (tmp_path / "real.json").write_text(json.dumps(real.to_dict()))
+    q = np.random.default_rng(2).uniform(-60, 60, size=(4, 6))
+    plan = tmp_path / "plan.csv"
+    plan.write_text(format_plan_csv(list("abcd"), q, "position", payload_kg=[[0, 20]] * 4))
+    out = tmp_path / "measured.csv"
+    argv = ["simulate", "--robot", "puma560", "--real", str(tmp_path / "real.json")]
+    assert cli.main([*argv, "--plan", str(plan), "--out", str(out), "--noise-mm", "1e-12"]) == 0
+    table = parse_measurement_table(out.read_text())
+    assert table.ids[:2] == ("a.p1", "a.p2")
+    np.testing.assert_array_equal(table.payload_kg, [0, 20] * 4)
+    rows = np.repeat(q, 2, axis=0)
+    loads = model_loads(real, table.payload_kg, rows.shape[0])
+    expected = robot_forward_kinematics(real, rows, loads)[:, :3, 3]
+    np.testing.assert_allclose(table.values[:, :3], expected, atol=1e-6)
+    assert np.linalg.norm(table.values[1, :3] - table.values[0, :3]) > 0.05  # it bends

@@ -159,6 +159,37 @@ def test_selection_with_payloads_and_compliance(client: TestClient) -> None:
     assert r.status_code == 200, r.text
     out = r.json()
     assert "j2.compliance" in out["parameters"] and "j1.compliance" in out["unidentifiable"]
+    assert all(p["payload_kg"] == [0.0, 10.0] for p in out["poses"])
+    # The plan measures every pose under each payload; simulating the plan on a compliant
+    # "real" robot and calibrating it with compliance recovers the compliances.
+    plan = client.get(f"/v1/selections/{out['id']}/plan.csv").text.splitlines()
+    assert plan[0].endswith(",payload_kg") and len(plan) == 1 + 2 * 20
+    assert plan[1].startswith(out["poses"][0]["id"] + ".p1,") and plan[2].endswith(",10.0")
+    real = _compliant(load_example("puma560", "real"))
+    sim = client.post(
+        "/v1/simulations",
+        json={
+            "robot": model.to_dict(),
+            "real": real.to_dict(),
+            "selection_id": out["id"],
+            "noise": {"position_mm": 0.02},
+            "seed": 4,
+        },
+    )
+    assert sim.status_code == 200, sim.text
+    measured = sim.json()["measurements"]
+    assert len(measured) == 40 and [m.get("payload_kg") for m in measured[:2]] == [0.0, 10.0]
+    cal = client.post(
+        "/v1/calibrations",
+        json={
+            "robot": model.to_dict(),
+            "measurements": measured,
+            "noise": {"position_mm": 0.02},
+            "compliance": True,
+        },
+    ).json()
+    est = {e["name"]: e for e in cal["estimates"]}
+    assert abs(est["j2.compliance"]["estimate"] - COMPLIANCE[1]) <= 4 * est["j2.compliance"]["std"]
     ragged = [dict(candidates[0], payload_kg=[10.0]), *candidates[1:]]
     r = client.post("/v1/selections", json={**body, "candidates": ragged})
     assert r.status_code == 422

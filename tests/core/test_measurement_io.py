@@ -148,3 +148,21 @@ def test_ids_and_payload_columns_together_round_trip():
     np.testing.assert_array_equal(back.payload_kg, payload)
     np.testing.assert_array_equal(back.values, ms.values)
     assert format_measurements_csv(back, ids=list(table.ids)) == text
+
+
+def test_a_plan_with_payloads_has_one_row_per_pose_and_payload():
+    """K payloads per pose: K rows, ids <id>.p1 … <id>.pK, the payload_kg column read back; one
+    payload per pose keeps the pose ids."""
+    q = np.random.default_rng(3).uniform(-90, 90, (3, 6))
+    plan = format_plan_csv(["a", "b", "c"], q, "position", payload_kg=[[0, 10]] * 3)
+    assert plan.splitlines()[0].endswith(",payload_kg")
+    table = parse_plan_csv(plan)
+    assert table.ids == ("a.p1", "a.p2", "b.p1", "b.p2", "c.p1", "c.p2")
+    np.testing.assert_array_equal(table.payload_kg, [0, 10] * 3)
+    np.testing.assert_array_equal(table.q_deg, np.repeat(q, 2, axis=0))
+    one = parse_plan_csv(format_plan_csv(["a", "b", "c"], q, "x", payload_kg=[[5], [0], [2.5]]))
+    assert one.ids == ("a", "b", "c")
+    np.testing.assert_array_equal(one.payload_kg, [5, 0, 2.5])
+    for bad in ([[1, 2], [1], [3, 4]], [[-1]] * 3, [[float("nan")]] * 3, [[1]] * 2):
+        with pytest.raises(MeasurementFileError, match="payload_kg"):
+            format_plan_csv(["a", "b", "c"], q, "x", payload_kg=bad)
