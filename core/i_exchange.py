@@ -285,4 +285,9 @@ def exchange_i(
         score[i_in] = -np.inf
         state.update(i_in, j_out)
         swaps += 1
-    return _Exchanged(sel, prob.value(sel), swaps, status)
+        clock.progress.swapped()
+        if clock.progress.due():
+            clock.progress.offer(-state.f, sel)
+    value = prob.value(sel)
+    clock.progress.offer(-value, sel)
+    return _Exchanged(sel, value, swaps, status)

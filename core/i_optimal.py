@@ -32,6 +32,7 @@ from core.blas import blas_single_threaded
 from core.errors import SelectionError
 from core.i_exchange import exchange_i
 from core.i_state import IState, WorkProblem, trace_w_inv
+from core.progress import Reporter
 from core.selection.budget import Clock
 from core.vocabulary import Outcome, Status
 
@@ -96,7 +97,12 @@ def greedy_i(
         avail[best] = False
         if len(selected) < count:
             state.update(best, None)
-    return np.array(selected, dtype=int)
+        if clock.progress.due():
+            clock.progress.tick(len(selected) / count)
+    picked = np.array(selected, dtype=int)
+    if clock.progress.active:
+        clock.progress.offer(-prob.value(picked), picked)
+    return picked
 
 
 # ============================================================== auto: restarts
@@ -145,6 +151,7 @@ def _restarts(
     for k in range(restarts):
         if clock.over():
             break
+        clock.progress.tick(k / restarts)
         if z is not None and k % 2 == 0:
             key = np.log(np.maximum(z[free_idx], 1e-300)) + rng.gumbel(size=free_idx.size)
             start = np.concatenate([fixed, free_idx[np.argsort(-key, kind="stable")[:n_free]]])
@@ -186,6 +193,7 @@ def select_i(
     seed: int | None = None,
     restarts: int | None = None,
     z: np.ndarray | None = None,
+    progress: Reporter | None = None,
 ) -> ISelection:
     """Choose ``count`` candidates minimizing the predicted work-pose variance (I2).
 
@@ -207,6 +215,8 @@ def select_i(
     restarts : perturbation restarts of ``auto`` (default :data:`DEFAULT_RESTARTS`).
     z : relaxed weights (N,) of :func:`core.i_bound.i_bound`, used by ``auto`` for a rounded
         start, randomized roundings and the restarts' pool.
+    progress : where the phases report (:class:`core.progress.Reporter`; values offered are
+        −f: −tr(W X⁻¹) for I, ln det X for D).
 
     Raises
     ------
@@ -214,7 +224,8 @@ def select_i(
         method, count, required or restarts out of range; the candidates and the prior do not
         identify the parameters.
     """
-    clock = Clock(time_limit_s)
+    clock = Clock(time_limit_s, progress)
+    reporter = clock.progress
     if criterion not in ("I", "D"):
         raise SelectionError(f"expected 'I' or 'D', got {criterion!r}", field="criterion")
     if criterion == "I" and W is None:
@@ -242,9 +253,11 @@ def select_i(
     rng = np.random.default_rng(seed)
     swaps = n_restarts = 0
     status: Status = "converged"
+    reporter.enter("greedy", 0.0)
     sel = greedy_i(prob, count, req, clock)
     greedy_value = _variance(U, W_arr, prior, sel)
     if method != "greedy":
+        reporter.enter("exchange")
         res = exchange_i(prob, sel, req.size, clock)
         swaps += res.swaps
         status = res.status
@@ -254,6 +267,7 @@ def select_i(
         if z is not None and not clock.over():
             start = round_largest(np.asarray(z, dtype=float), count, req)
             if set(start.tolist()) != set(sel.tolist()):
+                reporter.enter("guided")
                 guided = exchange_i(prob, start, req.size, clock)
                 swaps += guided.swaps
                 if guided.value < value - prob.tolerance(value):
@@ -262,12 +276,16 @@ def select_i(
         sub = prob.subset(pool)
         where = np.full(N, -1)
         where[pool] = np.arange(pool.size)
+        reporter.enter("restarts", 0.0)
+        reporter.index_map = pool  # the restarts search the pool: report in all candidates
         sel_sub, n_restarts, s = _restarts(
             sub, where[sel], req.size, count, restarts, clock, rng, None if z is None else z[pool]
         )
+        reporter.index_map = None
         swaps += s
         sel = pool[sel_sub]
         if pool.size < N and not clock.over():
+            reporter.enter("polish")
             final = exchange_i(prob, sel, req.size, clock)
             swaps += final.swaps
             sel = final.selected

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 
@@ -30,6 +31,7 @@ def relaxation(
     time_limit_s: float | None = None,
     *,
     whitened: bool = False,
+    on_bound: Callable[[float], None] | None = None,
 ) -> RelaxationResult:
     """The relaxation with the bound in U's own coordinates.
 
@@ -38,7 +40,9 @@ def relaxation(
     D blocks are whitened internally (equilibrated, then ``(M/N) Σ A_i = I``) unless
     ``whitened`` says they already are. A D conic solve that is not optimal (reduced accuracy,
     a limit) falls back to the first-order method warm-started at its point; the smaller of
-    the two certified bounds is reported, with :data:`FALLBACK_WARNING`.
+    the two certified bounds is reported, with :data:`FALLBACK_WARNING`. ``on_bound``
+    receives the first-order method's certified D bound so far (U's coordinates) at each of
+    its checkpoints (progress reports).
 
     Raises
     ------
@@ -61,12 +65,18 @@ def relaxation(
     if criterion != "D" and method == "conic":
         return relax_conic(U, count, required, criterion, time_limit_s)
     Uw, shift = (U, 0.0) if whitened else whiten(U, count)
+    report = None
+    if on_bound is not None:
+
+        def report(bound: float) -> None:
+            on_bound(bound + shift)
+
     if method == "first_order":
-        res = relax_d_first_order(Uw, count, required, z0, time_limit_s)
+        res = relax_d_first_order(Uw, count, required, z0, time_limit_s, on_bound=report)
     else:
         res = relax_conic(Uw, count, required, "D", time_limit_s, scaled=True)
         if not res.accurate:
-            fo = relax_d_first_order(Uw, count, required, res.z, time_limit_s)
+            fo = relax_d_first_order(Uw, count, required, res.z, time_limit_s, on_bound=report)
             best = fo if fo.logdet_upper <= res.logdet_upper else res
             res = dataclasses.replace(
                 best,

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -115,6 +115,7 @@ def relax_d_first_order(
     time_limit_s: float | None = None,
     max_iter: int = MAX_ITERATIONS,
     gap_tol: float | None = None,
+    on_bound: Callable[[float], None] | None = None,
 ) -> RelaxationResult:
     """D relaxation by spectral projected gradient, certified by bound (1).
 
@@ -132,6 +133,8 @@ def relax_d_first_order(
     time_limit_s : wall-clock safety cap (default: none; ``max_iter`` bounds the work).
     max_iter : iteration cap.
     gap_tol : stop when ``min bound − ln det X(z) ≤ gap_tol`` (default ``FIRST_ORDER_GAP · L``).
+    on_bound : called with the certified bound so far (U's coordinates) at each checkpoint
+        (every :data:`FULL_EVERY` iterations), e.g. to report progress.
 
     Returns
     -------
@@ -228,6 +231,8 @@ def relax_d_first_order(
             break
         g_full = g_next
         best_bound = min(best_bound, certify(f, g_full))
+        if on_bound is not None:
+            on_bound(best_bound)
         if f > best_f:
             best_z, best_f = z.copy(), f
     if status == "iteration_limit" and best_bound - best_f <= gap_tol:

@@ -18,14 +18,16 @@ scalar. The search is the same for the same input and seed: the clock only stops
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from core.errors import SelectionError
 from core.observability import Indices, observability_indices
+from core.progress import ProgressCallback, Reporter, check_progress
 from core.relaxation import (
     RelaxationError,
     RelaxationResult,
@@ -214,6 +216,39 @@ def _criterion_value(criterion: str, indices: Indices) -> float:
     return float(np.sum(1.0 / s**2)) if s[-1] > 0 else math.inf
 
 
+def _to_caller(criterion: str, shift: float, L: int) -> Callable[[float], float]:
+    """Work-coordinate criterion value → ``criterion_value``'s units (see :func:`work_blocks`:
+    D adds the logdet shift; E/A blocks are the caller's times √s, s = exp(−shift / L), and
+    the work value of A is −tr(X_w⁻¹))."""
+    if criterion == "D":
+        return lambda v: v + shift
+    s = math.exp(-shift / L)
+    if criterion == "E":
+        return lambda v: v / s
+    return lambda v: -v * s
+
+
+def _value_of(U: np.ndarray, criterion: str, count: int, sel: np.ndarray) -> float:
+    """``criterion_value`` of a selection (as the result computes it)."""
+    L = U.shape[2]
+    return _criterion_value(criterion, observability_indices(U[sel].reshape(-1, L), count))
+
+
+def _work_bound_to_caller(name: str, res: RelaxationResult, shift: float, L: int) -> float:
+    """The relaxation's bound on the criterion in the caller's units (as :func:`to_bound`)."""
+    if name == "D" or res.criterion_bound is None:
+        return float(res.logdet_upper + shift) if name == "D" else math.nan
+    s = math.exp(-shift / L)
+    return float(res.criterion_bound / s if name == "E" else res.criterion_bound * s)
+
+
+def _bound_value(criterion: str, bound: Bound | None) -> float | None:
+    if bound is None:
+        return None
+    value = bound.logdet_upper if criterion == "D" else bound.criterion_bound
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
 def select_blocks(
     U: np.ndarray,
     count: int | None,
@@ -229,6 +264,7 @@ def select_blocks(
     work: np.ndarray | None = None,
     prior: np.ndarray | None = None,
     target_rms_mm: float | None = None,
+    progress: ProgressCallback | None = None,
 ) -> SelectionResult:
     """Choose ``count`` of N candidates, given as information blocks, maximizing the criterion.
 
@@ -255,6 +291,11 @@ def select_blocks(
     prior : X0 (L × L), information of poses already measured (I or D: the next best poses).
     target_rms_mm : I: in place of ``count`` (None), the fewest poses with
         ``sqrt(tr(W C)) ≤ target_rms_mm`` and the certified floor ``count_lower``.
+    progress : called with a :class:`core.progress.Progress` at each phase change, at most
+        every :data:`core.progress.PROGRESS_PERIOD_S` s within a phase, and at the end (phase
+        ``"done"``, ``best`` = ``criterion_value``, ``bound`` = the certified bound on it);
+        ``best`` is the criterion of the best complete selection so far in the units of
+        ``criterion_value``. It only observes: the result is the same without it.
     I and D with a prior run on :mod:`core.selection.task_space` (the bound is always
     computed there: it guides the search).
 
@@ -268,7 +309,8 @@ def select_blocks(
         malformed U, count out of range, bad ``required``, too few rows for L columns, dependent
         columns, unknown criterion/method, bad time limit or restarts (``field=`` names it).
     """
-    clock = Clock(check_time_limit(time_limit_s))
+    reporter = Reporter(check_progress(progress), criterion if criterion in CRITERIA else None)
+    clock = Clock(check_time_limit(time_limit_s), reporter)
     U = check_blocks(U)
     if criterion not in CRITERIA:
         raise SelectionError(
@@ -303,6 +345,7 @@ def select_blocks(
             seed=int(seed),
             restarts=restarts,
             names=names,
+            progress=progress,
         )
     req = check_required(required, N)
     count = check_count(count, N, req.size)
@@ -319,13 +362,16 @@ def select_blocks(
     want_bound = method in ("auto", "relaxation") if bound is None else bool(bound)
     rng = np.random.default_rng(int(seed))
     Uw, shift = work_blocks(U, count, criterion)
+    reporter.to_caller = _to_caller(criterion, shift, L)
+    if reporter.active:
+        reporter.evaluate = functools.partial(_value_of, U, criterion, count)
     crit = CRITERION_CLASSES[criterion](Uw, REGULARIZATION)
     warnings: list[str] = []
     search = _Search(crit, count, req, clock)
     bound_w: RelaxationResult | None = None
     greedy_value = -math.inf
     if method == "relaxation":
-        bound_w = relax_for_selection(crit, count, req, clock, None, warnings)
+        bound_w = search.bound(None, shift, warnings)
         start = round_largest(bound_w.z, count, req) if bound_w is not None else None
         sel = search.exchange(start if start is not None else search.greedy())
     else:
@@ -335,10 +381,10 @@ def select_blocks(
             sel = search.exchange(sel)
         if method == "auto":
             if not clock.over():
-                bound_w = relax_for_selection(crit, count, req, clock, sel, warnings)
+                bound_w = search.bound(sel, shift, warnings)
             sel = search.auto(sel, bound_w, restarts, rng)
         elif want_bound and not clock.over():
-            bound_w = relax_for_selection(crit, count, req, clock, sel, warnings)
+            bound_w = search.bound(sel, shift, warnings)
     req_set = set(req.tolist())
     sel = np.concatenate([req, np.array([i for i in sel if i not in req_set], dtype=int)])
     indices = observability_indices(U[sel].reshape(-1, L), count)
@@ -351,6 +397,13 @@ def select_blocks(
             "may be too few or too alike for this count"
         )
     status: Status = "time_limit" if clock.hit else search.status
+    value = _criterion_value(criterion, indices)
+    reporter.phase, reporter.fraction = "done", 1.0
+    reporter.emit(
+        best=value if math.isfinite(value) else None,
+        bound=_bound_value(criterion, result_bound),
+        iterations=search.swaps,
+    )
     return SelectionResult(
         selected=sel,
         parameters=tuple(names),
@@ -364,7 +417,7 @@ def select_blocks(
             float(greedy_value + shift) if criterion == "D" and method != "relaxation" else math.nan
         ),
         restarts=search.restarts,
-        criterion_value=_criterion_value(criterion, indices),
+        criterion_value=value,
         status=status,
         message=_MESSAGES[status].format(count=count, n=N, swaps=search.swaps),
         iterations=search.swaps,
@@ -392,9 +445,31 @@ class _Search:
         self.status: Status = "converged"
 
     def greedy(self) -> np.ndarray:
+        self.clock.progress.enter("greedy", 0.0)
         return greedy(self.crit, self.count, self.req, self.clock)
 
-    def exchange(self, sel: np.ndarray) -> np.ndarray:
+    def bound(
+        self, sel: np.ndarray | None, shift: float, warnings: list[str]
+    ) -> RelaxationResult | None:
+        """The relaxation bound in work coordinates; reported in the caller's units."""
+        reporter = self.clock.progress
+        reporter.enter("bound")
+        on_bound = None
+        if reporter.active and self.crit.name == "D":
+
+            def on_bound(bound_w: float) -> None:
+                reporter.set_bound(bound_w + shift)
+
+        res = relax_for_selection(
+            self.crit, self.count, self.req, self.clock, sel, warnings, on_bound
+        )
+        if res is not None:
+            L = self.crit.L
+            reporter.set_bound(_work_bound_to_caller(self.crit.name, res, shift, L))
+        return res
+
+    def exchange(self, sel: np.ndarray, phase: str = "exchange") -> np.ndarray:
+        self.clock.progress.enter(phase)
         out = exchange(self.crit, sel, self.req.size, self.clock)
         self.swaps += out.swaps
         if out.status != "converged" and self.status == "converged":
@@ -414,6 +489,7 @@ class _Search:
         if bound_w is not None and not clock.over():
             start = round_largest(bound_w.z, count, req)
             if set(start.tolist()) != set(sel.tolist()):
+                clock.progress.enter("guided")
                 guided = exchange(crit, start, req.size, clock)
                 self.swaps += guided.swaps
                 if guided.value > crit.value(crit.base(sel)) + crit.tolerance(guided.value):
@@ -423,12 +499,16 @@ class _Search:
         sub = CRITERION_CLASSES[crit.name](crit.U[pool], crit.delta)
         where = np.full(N, -1)
         where[pool] = np.arange(pool.size)
+        clock.progress.enter("restarts", 0.0)
+        clock.progress.index_map = pool  # the restarts search the pool: report in all candidates
         sel_sub, k, s = perturbation_restarts(
             sub, where[sel], req.size, count, restarts, clock, rng, None if z is None else z[pool]
         )
+        clock.progress.index_map = None
         self.restarts += k
         self.swaps += s
         if pool.size < N and not clock.over():  # polish over all candidates
+            clock.progress.enter("polish")
             final = exchange(crit, pool[sel_sub], req.size, clock)
             self.swaps += final.swaps
             return final.selected

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
 
@@ -67,12 +68,14 @@ def relax_for_selection(
     clock: Clock,
     sel: np.ndarray | None,
     warnings: list[str],
+    on_bound: Callable[[float], None] | None = None,
 ) -> RelaxationResult | None:
     """The relaxation bound in work coordinates (None, with a warning, if the solver failed).
 
     The solve gets the time left to the caller's deadline only (none without a time limit):
     its amount of work is otherwise fixed by its iteration cap and tolerance. Stopping at the
-    deadline sets ``clock.hit``.
+    deadline sets ``clock.hit``. ``on_bound`` (D only) receives the first-order method's
+    certified work-coordinate bound at each checkpoint (progress).
     """
     U = crit.U
     N = U.shape[0]
@@ -82,7 +85,15 @@ def relax_for_selection(
     try:
         if crit.name == "D":
             res = relaxation(
-                U, count, req, "D", "conic" if conic else "first_order", None, limit, whitened=True
+                U,
+                count,
+                req,
+                "D",
+                "conic" if conic else "first_order",
+                None,
+                limit,
+                whitened=True,
+                on_bound=on_bound,
             )
         elif not conic:
             res = relaxation(U, count, req, "D", "first_order", None, limit)

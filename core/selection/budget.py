@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.progress import Reporter
 from core.vocabulary import Status
 
 #: Cap on exchange iterations (accepted swaps) per exchange run.
@@ -21,9 +22,11 @@ MAX_SWAPS = 10_000
 
 
 class Clock:
-    """Wall clock of one selection against its optional deadline (``hit`` once passed)."""
+    """Wall clock of one selection against its optional deadline (``hit`` once passed), and
+    where its phases report progress (:class:`core.progress.Reporter`; silent by default)."""
 
-    def __init__(self, time_limit_s: float | None) -> None:
+    def __init__(self, time_limit_s: float | None, progress: Reporter | None = None) -> None:
+        self.progress = Reporter(None) if progress is None else progress
         self.start = time.perf_counter()
         self.deadline = math.inf if time_limit_s is None else self.start + time_limit_s
         self.hit = False

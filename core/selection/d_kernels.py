@@ -211,6 +211,8 @@ def _greedy_d(
         avail[best] = False
         if len(selected) < count:
             state.update(best, None)
+        if clock.progress.due():
+            clock.progress.tick(len(selected) / count)
     return np.array(selected, dtype=int)
 
 
@@ -372,4 +374,7 @@ def _exchange_d(
         sel[free_pos[pos]] = i_in
         state.update(i_in, j_out)
         swaps += 1
+        clock.progress.swapped()
+        if clock.progress.due():
+            clock.progress.offer(state.value(), sel)
     return ExchangeOutcome(sel, logdet_spd(delta * np.eye(L) + gram(U, sel)), swaps, status)

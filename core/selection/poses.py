@@ -26,6 +26,7 @@ from core.errors import SelectionError
 from core.identifiability import identify
 from core.jacobian import error_propagation
 from core.measurements import Noise, row_layout, rows_per_pose
+from core.progress import ProgressCallback
 from core.robot import RobotModel
 from core.selection.api import DEFAULT_SEED, SelectionResult, select_blocks
 
@@ -204,12 +205,13 @@ def select_poses(
     target_rms_mm: float | None = None,
     payload_kg: float | Sequence[float] | Sequence[Sequence[float]] | np.ndarray | None = None,
     compliance: bool = False,
+    progress: ProgressCallback | None = None,
 ) -> SelectionResult:
     """Choose ``count`` of the candidate poses that maximize the observability criterion.
 
     :func:`pose_blocks`, then :func:`core.selection.select_blocks` on them (see there for
     ``criterion``, ``method``, ``required``, ``time_limit_s``, ``seed``, ``restarts``,
-    ``bound``).
+    ``bound``, ``progress``: a :class:`core.progress.Progress` callback).
 
     Parameters
     ----------
@@ -263,6 +265,7 @@ def select_poses(
         work=W,
         prior=prior,
         target_rms_mm=target_rms_mm,
+        progress=progress,
     )
     return dataclasses.replace(result, unidentifiable=blocks.unidentifiable)
 

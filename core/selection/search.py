@@ -67,9 +67,12 @@ def greedy(
     if int((~taken_or_banned).sum()) < count - len(selected):
         taken_or_banned = taken.copy()  # not enough candidates without the banned ones
     if crit.name == "D":
-        return _greedy_d(
+        picked = _greedy_d(
             U, crit.component_major(), count, selected, ~taken_or_banned, clock, crit.delta
         )
+        if clock.progress.active:
+            clock.progress.offer(crit.value(crit.base(picked)), picked)
+        return picked
     X = crit.base(np.array(selected, dtype=int))
     d_crit = _DCriterion(U, crit.delta)
     while len(selected) < count:
@@ -96,6 +99,11 @@ def greedy(
         selected.append(best)
         taken_or_banned[best] = True
         X = X + U[best].T @ U[best]
+        if clock.progress.due():
+            clock.progress.tick(len(selected) / count)
+    if clock.progress.active:
+        picked = np.array(selected, dtype=int)
+        clock.progress.offer(crit.value(crit.base(picked)), picked)
     return np.array(selected, dtype=int)
 
 
@@ -115,9 +123,11 @@ def exchange(
     candidate can improve (E: at most :attr:`_ECriterion.exchange_shortlist` candidates).
     """
     if crit.name == "D":
-        return _exchange_d(
+        out = _exchange_d(
             crit.U, crit.component_major(), selected, n_fixed, clock, crit.delta, max_swaps
         )
+        clock.progress.offer(out.value, out.selected)
+        return out
     U = crit.U
     N, r, _ = U.shape
     sel = np.array(selected, dtype=int)
@@ -177,7 +187,12 @@ def exchange(
             X = crit.base(sel)
         value = crit.value(X)
         swaps += 1
-    return ExchangeOutcome(sel, crit.value(crit.base(sel)), swaps, status)
+        clock.progress.swapped()
+        if clock.progress.due():
+            clock.progress.offer(value, sel)
+    out_value = crit.value(crit.base(sel))
+    clock.progress.offer(out_value, sel)
+    return ExchangeOutcome(sel, out_value, swaps, status)
 
 
 def restart_pool(crit: _Criterion, sel: np.ndarray, z: np.ndarray | None, count: int) -> np.ndarray:
@@ -230,6 +245,7 @@ def perturbation_restarts(
     for k in range(restarts):
         if clock.over():
             break
+        clock.progress.tick(k / restarts)
         if z is not None and k % 2 == 0:
             key = np.log(np.maximum(z[free_idx], Z_FLOOR)) + rng.gumbel(size=free_idx.size)
             start = np.concatenate([fixed, free_idx[np.argsort(-key, kind="stable")[:n_free]]])

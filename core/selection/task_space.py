@@ -16,6 +16,7 @@ task-space kernels (:mod:`core.i_optimal`, :mod:`core.i_bound`, :mod:`core.fewes
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -27,6 +28,7 @@ from core.fewest_poses import fewest_poses
 from core.i_bound import RelaxationBound, relaxation_bound
 from core.i_optimal import select_i
 from core.observability import observability_indices
+from core.progress import ProgressCallback, Reporter, check_progress
 from core.selection.api import SelectionResult, check_count, check_required
 from core.selection.bounds import Bound
 from core.task_space import work_matrix
@@ -86,9 +88,14 @@ def select_task_space(
     seed: int,
     restarts: int | None,
     names: Sequence[str],
+    progress: ProgressCallback | None = None,
 ) -> SelectionResult:
-    """The I / prior-information branch of :func:`core.selection.select_blocks`."""
+    """The I / prior-information branch of :func:`core.selection.select_blocks` (``progress``:
+    as there; values offered by the I search are −f, mapped back to tr(W C) for I)."""
     start = time.perf_counter()
+    reporter = Reporter(check_progress(progress), criterion)
+    if criterion == "I":
+        reporter.to_caller = _negate
     N, _, L = U.shape
     if criterion not in ("I", "D"):
         raise SelectionError("a prior goes with criterion 'I' or 'D'", field="prior")
@@ -100,6 +107,8 @@ def select_task_space(
     if criterion == "I" and W is None:
         raise SelectionError("criterion I needs the work matrix W or work blocks", "work")
     X0 = np.zeros((L, L)) if prior is None else check_prior(prior, L)
+    if reporter.active:
+        reporter.evaluate = functools.partial(_value_of, U, X0, W, criterion)
     req = check_required(required, N)
     if (count is None) == (target_rms_mm is None) or (criterion == "D" and count is None):
         raise SelectionError("give exactly one of count and target_rms_mm (D: count)", "count")
@@ -116,13 +125,16 @@ def select_task_space(
             )
         sel, m, count_lower = few.selected, few.count, few.count_lower
         status, iterations, restarts_run = few.status, few.iterations, 0
+        reporter.enter("bound")
         b = relaxation_bound(U, m, W=W, prior=X0, required=req, time_limit_s=BOUND_TIME_S)
     else:
         m = check_count(count, N, req.size)
         limit = BOUND_TIME_S if time_limit_s is None else max(BOUND_SHARE * time_limit_s, 1e-3)
+        reporter.enter("bound")
         b = relaxation_bound(
             U, m, criterion=criterion, W=W, prior=X0, required=req, time_limit_s=limit
         )
+        reporter.set_bound(float(b.bound))
         left = None if time_limit_s is None else max(time_limit_s - b.elapsed_s, 1e-3)
         res = select_i(
             U,
@@ -136,6 +148,7 @@ def select_task_space(
             seed=seed,
             restarts=restarts,
             z=b.z,
+            progress=reporter,
         )
         sel, status, iterations = res.selected, res.status, res.iterations
         restarts_run = res.restarts
@@ -148,6 +161,13 @@ def select_task_space(
     variance = math.nan
     if W is not None:
         variance = float(np.trace(W @ np.linalg.inv(X1))) if sign > 0 else math.inf
+    value = variance if criterion == "I" else logdet
+    reporter.phase, reporter.fraction = "done", 1.0
+    reporter.emit(
+        best=value if math.isfinite(value) else None,
+        bound=float(b.bound) if math.isfinite(b.bound) else None,
+        iterations=int(iterations),
+    )
     return SelectionResult(
         selected=np.asarray(sel, dtype=int),
         parameters=tuple(names),
@@ -157,7 +177,7 @@ def select_task_space(
         logdet=logdet,
         indices=observability_indices(rows, int(m)),
         bound=_bound(b, criterion, logdet, variance, L),
-        criterion_value=variance if criterion == "I" else logdet,
+        criterion_value=value,
         restarts=restarts_run,
         predicted_rms_mm=math.sqrt(variance) if math.isfinite(variance) else variance,
         predicted_rms_lower_mm=b.rms_lower_mm if criterion == "I" else math.nan,
@@ -173,6 +193,24 @@ def select_task_space(
         elapsed_s=time.perf_counter() - start,
         warnings=tuple(warnings),
     )
+
+
+def _value_of(
+    U: np.ndarray, X0: np.ndarray, W: np.ndarray | None, criterion: str, sel: np.ndarray
+) -> float:
+    """``criterion_value`` of a selection as the result computes it: tr(W (X0 + Σ_S A_i)⁻¹)
+    (I) or ln det(X0 + Σ_S A_i) (D)."""
+    rows = U[sel].reshape(-1, U.shape[2])
+    X1 = X0 + rows.T @ rows
+    sign, logdet = np.linalg.slogdet((X1 + X1.T) * 0.5)
+    if criterion == "D":
+        return float(logdet) if sign > 0 else -math.inf
+    assert W is not None
+    return float(np.trace(W @ np.linalg.inv(X1))) if sign > 0 else math.inf
+
+
+def _negate(value: float) -> float:
+    return -value
 
 
 def _bound(b: RelaxationBound, criterion: str, logdet: float, variance: float, L: int) -> Bound:
