@@ -10,6 +10,12 @@ run in worker threads of the server process instead (at most ``OBSERVA_ENGINE_WO
 once), which starts faster (tests).
 Functions handed to the runner must be importable module-level functions with picklable
 arguments and results (core's frozen dataclasses and numpy arrays are).
+
+Progress of a job: while a heavy call runs, :class:`LiveProgress` reports to
+:data:`JOB_PROGRESS` the call's ``operation``, the seconds computed and the share of the time
+budget spent, merged with the engine's own reports when the function was given
+``progress=app.workers.engine_progress`` (phase, fraction of the phase, swaps, best criterion so
+far, certified bound; :class:`core.progress.Progress`), forwarded over the worker's pipe.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import contextlib
 import functools
 import pickle
 import time
+import weakref
 from collections import deque
 from collections.abc import Callable
 from contextvars import ContextVar
@@ -29,7 +36,7 @@ from anyio import CapacityLimiter
 
 from app.errors import EngineDefect, EngineTimeoutError, EngineUnavailableError
 from app.metrics import Metrics
-from app.workers import WorkerPool
+from app.workers import WorkerPool, engine_progress, with_progress_sink
 from core.errors import InputError
 
 T = TypeVar("T")
@@ -39,6 +46,7 @@ __all__ = [
     "EngineRunner",
     "EngineTimeoutError",
     "EngineUnavailableError",
+    "engine_progress_callback",
     "guarded",
     "in_thread",
 ]
@@ -90,6 +98,12 @@ PROGRESS_PERIOD_S = 0.5
 JOB_PROGRESS: ContextVar[Callable[..., None] | None] = ContextVar(
     "observa_job_progress", default=None
 )
+
+
+def engine_progress_callback() -> Callable[[Any], None] | None:
+    """The ``progress`` argument for an engine function run for a job
+    (:func:`app.workers.engine_progress`), or None outside a job (nobody reads it)."""
+    return engine_progress if JOB_PROGRESS.get() is not None else None
 
 
 class HeavyLane:
@@ -226,17 +240,20 @@ class EngineRunner:
             try:
                 budget = limit_s if limit_s is not None else kwargs.get("time_limit_s")
                 report = JOB_PROGRESS.get()
-                ticker = None
+                live = ticker = None
                 if report is not None:
-                    ticker = asyncio.ensure_future(_tick(report, operation, budget))
+                    live = LiveProgress(report, operation, budget)
+                    ticker = asyncio.ensure_future(live.tick())
                 try:
                     async with asyncio.timeout(limit_s):
-                        return await self._heavy(call)
+                        return await self._heavy(call, None if live is None else live.engine)
                 except TimeoutError:
                     raise EngineTimeoutError(operation, float(limit_s or 0.0)) from None
                 finally:
                     if ticker is not None:
                         ticker.cancel()
+                    if live is not None:
+                        live.closed = True
             finally:
                 self.lane.release()
         except InputError:
@@ -245,23 +262,85 @@ class EngineRunner:
         finally:
             self.metrics.engine.labels(operation).observe(time.perf_counter() - start)
 
-    async def _heavy(self, call: Callable[[], T]) -> T:
+    async def _heavy(
+        self, call: Callable[[], T], on_progress: Callable[[dict[str, Any]], None] | None = None
+    ) -> T:
         if self._pool is not None:
-            return await self._pool.call(call)
-        return await anyio.to_thread.run_sync(call, limiter=self.limiter, abandon_on_cancel=True)
+            return await self._pool.call(call, on_progress)
+        sink = None
+        if on_progress is not None:
+            loop = asyncio.get_running_loop()
+            forward = on_progress
+
+            def sink(payload: dict[str, Any]) -> None:  # in the engine's thread
+                with contextlib.suppress(RuntimeError):  # the loop closed: nobody listens
+                    loop.call_soon_threadsafe(forward, payload)
+
+        return await anyio.to_thread.run_sync(
+            with_progress_sink(call, sink), limiter=self.limiter, abandon_on_cancel=True
+        )
 
 
-async def _tick(report: Callable[..., None], operation: str, budget: Any) -> None:
-    """Report a running engine call's phase and, when it has a time budget, the fraction of
-    it spent (an upper bound on the fraction of the work left undone is not known)."""
-    start = time.perf_counter()
-    while True:
-        elapsed = time.perf_counter() - start
-        fraction = None
-        if isinstance(budget, int | float) and budget > 0:
-            fraction = min(elapsed / float(budget), 1.0)
-        report(phase=operation, fraction=fraction, elapsed_s=round(elapsed, 3))
-        await asyncio.sleep(PROGRESS_PERIOD_S)
+#: Engine report fields that stay on a job after the call that sent them (a selection's best
+#: criterion and bound remain true while the route orders the poses).
+CARRIED_FIELDS = ("best", "bound", "criterion")
+#: Engine report fields copied into a job's progress when the engine sends them.
+ENGINE_FIELDS = ("phase", "fraction", "iterations", "evaluations", *CARRIED_FIELDS)
+_carried: weakref.WeakKeyDictionary[Callable[..., None], dict[str, Any]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+class LiveProgress:
+    """A running heavy call's progress for one job's ``report`` (:data:`JOB_PROGRESS`).
+
+    Each report has ``operation``, ``elapsed_s`` (seconds computed) and ``budget_fraction``
+    (share of the time budget spent, when there is one); ``phase`` and ``fraction`` are the
+    engine's when it sent any (``fraction``: its share of the current phase when known),
+    else the operation and the budget share; plus the engine's ``iterations``,
+    ``evaluations``, ``best``, ``bound``, ``criterion`` when given (null: unknown).
+    """
+
+    def __init__(self, report: Callable[..., None], operation: str, budget: Any) -> None:
+        self.report, self.operation = report, operation
+        self.budget = float(budget) if isinstance(budget, int | float) and budget > 0 else None
+        self.start = time.perf_counter()
+        self.latest: dict[str, Any] = {}
+        self.closed = False
+
+    def fields(self) -> dict[str, Any]:
+        elapsed = time.perf_counter() - self.start
+        share = None if self.budget is None else min(elapsed / self.budget, 1.0)
+        out: dict[str, Any] = {
+            "phase": self.operation,
+            "operation": self.operation,
+            "fraction": share,
+            "budget_fraction": share,
+            "elapsed_s": round(elapsed, 3),
+        }
+        out.update(_carried.get(self.report, {}))
+        for key in ENGINE_FIELDS:
+            if self.latest.get(key) is not None:
+                out[key] = self.latest[key]
+        return out
+
+    def engine(self, payload: dict[str, Any]) -> None:
+        """An engine report (on the event loop): report it at once (the job throttles)."""
+        if self.closed or not isinstance(payload, dict):
+            return
+        self.latest = payload
+        kept = {k: payload[k] for k in CARRIED_FIELDS if payload.get(k) is not None}
+        if kept:
+            _carried.setdefault(self.report, {}).update(kept)
+        self.report(**self.fields())
+
+    async def tick(self) -> None:
+        """Report every :data:`PROGRESS_PERIOD_S` (the time share grows between engine
+        reports; the latest engine report is repeated, so a report the job dropped while it
+        throttled is written later)."""
+        while True:
+            self.report(**self.fields())
+            await asyncio.sleep(PROGRESS_PERIOD_S)
 
 
 async def in_thread(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:

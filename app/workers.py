@@ -7,6 +7,12 @@ to one idle worker over a pipe, and when the awaiting task is cancelled (the cli
 the job was cancelled, the time limit passed, the server is stopping) it kills that worker with
 SIGKILL and starts a replacement: the engine stops at once, with no flag checked inside core.
 
+A call may report progress before its reply: the engine function is given the module-level
+:func:`engine_progress` as its ``progress`` callback (picklable by reference); in a worker it
+sends ``("progress", payload)`` over the pipe, and :meth:`WorkerPool.call` passes each payload to
+its ``on_progress`` callback before the ``("ok", value)`` or ``("err", exception)`` reply. In
+thread mode :func:`with_progress_sink` routes it the same way.
+
 Workers never outlive the server: each sets the Linux parent-death signal
 (``prctl(PR_SET_PDEATHSIG, SIGKILL)`` through ctypes) and also runs a watchdog thread that exits
 when its parent process is gone (other platforms, and the case where the thread that started the
@@ -19,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import ctypes
+import dataclasses
 import multiprocessing
 import os
 import signal
@@ -27,6 +34,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from contextvars import ContextVar
 from multiprocessing.connection import Connection
 from multiprocessing.process import BaseProcess
 from typing import Any
@@ -58,6 +66,52 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="observa-parent-watchdog", daemon=True).start()
 
 
+#: Where :func:`engine_progress` sends the running call's progress (None: nobody listens). Set
+#: per call: by the worker process around each call, or by :func:`with_progress_sink`.
+_PROGRESS_SINK: ContextVar[Callable[[dict[str, Any]], None] | None] = ContextVar(
+    "observa_progress_sink", default=None
+)
+
+
+def progress_payload(progress: Any) -> dict[str, Any]:
+    """A progress report as a plain dict (a :class:`core.progress.Progress` or a mapping)."""
+    if dataclasses.is_dataclass(progress) and not isinstance(progress, type):
+        return dataclasses.asdict(progress)
+    return dict(progress)
+
+
+def engine_progress(progress: Any) -> None:
+    """The ``progress`` callback handed to engine functions (module-level, so it pickles by
+    reference into a worker process): forwards the report to the running call's sink, if any.
+    A failing sink never fails the engine call."""
+    sink = _PROGRESS_SINK.get()
+    if sink is not None:
+        with contextlib.suppress(Exception):
+            sink(progress_payload(progress))
+
+
+def with_progress_sink(
+    fn: Callable[[], Any], sink: Callable[[dict[str, Any]], None] | None
+) -> Callable[[], Any]:
+    """``fn`` with :func:`engine_progress` reporting to ``sink`` while it runs (thread mode)."""
+
+    def run() -> Any:
+        token = _PROGRESS_SINK.set(sink)
+        try:
+            return fn()
+        finally:
+            _PROGRESS_SINK.reset(token)
+
+    return run
+
+
+def _pipe_sink(conn: Connection) -> Callable[[dict[str, Any]], None]:
+    def send(payload: dict[str, Any]) -> None:
+        conn.send(("progress", payload))
+
+    return send
+
+
 def worker_main(
     conn: Connection,
     parent_pid: int,
@@ -66,7 +120,8 @@ def worker_main(
     warm_up: Callable[[], Any] | None,
 ) -> None:
     """A worker's life: set up, then answer ``("ok", value)`` or ``("err", exception)`` to each
-    zero-argument callable received, until the pipe closes."""
+    ``(callable, wants_progress)`` received (a zero-argument callable; with ``wants_progress``,
+    ``("progress", payload)`` messages may come first), until the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _die_with_parent(parent_pid)
@@ -79,8 +134,10 @@ def worker_main(
             call = conn.recv()
         except (EOFError, OSError):
             return
+        fn, wants_progress = call if isinstance(call, tuple) else (call, False)
         try:
-            reply: tuple[str, Any] = ("ok", call())
+            run = with_progress_sink(fn, _pipe_sink(conn) if wants_progress else None)
+            reply: tuple[str, Any] = ("ok", run())
         except BaseException as exc:  # noqa: BLE001 - every failure goes back to the caller
             reply = ("err", exc)
         try:
@@ -179,9 +236,13 @@ class WorkerPool:
         if not self.closed:
             self._idle.append(self._spawn())
 
-    async def call(self, fn: Callable[[], Any]) -> Any:
+    async def call(
+        self, fn: Callable[[], Any], on_progress: Callable[[dict[str, Any]], None] | None = None
+    ) -> Any:
         """``fn()`` in a worker process. Cancelling the awaiting task kills that worker (and
-        starts a fresh one); a worker that dies raises :class:`EngineUnavailableError`."""
+        starts a fresh one); a worker that dies raises :class:`EngineUnavailableError`. The
+        progress ``fn`` reports through :func:`engine_progress` goes to ``on_progress`` (on
+        the event loop; its failures are ignored)."""
         from app.errors import EngineUnavailableError
 
         if self.closed:
@@ -192,8 +253,14 @@ class WorkerPool:
         worker = self._idle.pop()
         self._busy.add(worker)
         try:
-            await loop.run_in_executor(self._io, worker.conn.send, fn)
-            status, value = await loop.run_in_executor(self._io, worker.conn.recv)
+            await loop.run_in_executor(self._io, worker.conn.send, (fn, on_progress is not None))
+            while True:
+                status, value = await loop.run_in_executor(self._io, worker.conn.recv)
+                if status != "progress":
+                    break
+                if on_progress is not None:
+                    with contextlib.suppress(Exception):
+                        on_progress(value)
         except asyncio.CancelledError:
             self._retire(worker)
             raise

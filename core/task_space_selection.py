@@ -15,6 +15,7 @@ variance ratio).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -28,8 +29,10 @@ from core.i_bound import RelaxationBound, relaxation_bound
 from core.i_optimal import select_i
 from core.measurements import Noise
 from core.observability import Indices, observability_indices
+from core.progress import ProgressCallback, Reporter, check_progress
 from core.refine import Refinement, refine_poses
 from core.robot import RobotModel
+from core.selection.task_space import task_space_value
 from core.task_space import (
     AccuracyMap,
     WorkRegion,
@@ -128,6 +131,7 @@ def select_for_work(
     seed: int | None = None,
     with_accuracy_map: bool = False,
     refine: bool = False,
+    progress: ProgressCallback | None = None,
 ) -> TaskSpaceSelection:
     """Select ``count`` candidates (or, for I, the fewest reaching ``target_rms_mm``) that
     minimize the predicted TCP error over the work poses (I) or maximize ln det (D), on top of
@@ -140,6 +144,9 @@ def select_for_work(
         both of count and target, or count out of range; (``target_rms_mm``) a target even
         every candidate cannot reach, or one the measured poses already meet; (``work…``) work
         poses outside the joint limits or an empty box.
+
+    ``progress``: a :class:`core.progress.Progress` callback, as for
+    :func:`core.selection.select_blocks` (``best``: tr(W C) in mm² for I, ln det for D).
     """
     start = time.perf_counter()
     if criterion not in ("I", "D"):
@@ -165,6 +172,9 @@ def select_for_work(
     if measured_q_deg is not None and len(measured_q_deg):
         X0 = prior_information(model, measured_q_deg, measured_kinds, blk.parameters, noise)
     req = np.asarray(list(required), dtype=int)
+    reporter = Reporter(check_progress(progress), criterion)
+    if reporter.active:
+        reporter.evaluate = functools.partial(task_space_value, U, X0, W, criterion)
     warnings: list[str] = []
     remaining = None if time_limit_s is None else float(time_limit_s)
     count_lower = None
@@ -187,6 +197,7 @@ def select_for_work(
         if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= N:
             raise SelectionError(f"expected an integer from 1 to {N}, got {count!r}", "count")
         m = count
+        reporter.enter("bound")
         bound = relaxation_bound(
             U,
             m,
@@ -197,6 +208,7 @@ def select_for_work(
             time_limit_s=_bound_time(remaining),
         )
         left = None if remaining is None else max(remaining - bound.elapsed_s, 1e-3)
+        reporter.set_bound(float(bound.bound))
         res = select_i(
             U,
             W,
@@ -208,6 +220,7 @@ def select_for_work(
             time_limit_s=left,
             seed=seed,
             z=bound.z,
+            progress=reporter,
         )
         sel, status, iterations = res.selected, res.status, res.iterations
         warnings.extend(res.warnings)
@@ -228,6 +241,13 @@ def select_for_work(
         logdet_upper = bound.bound
         d_eff = math.exp(min(0.0, (logdet - logdet_upper) / L)) if math.isfinite(logdet) else 0.0
         efficiency = math.nan
+    final = task_space_value(U, X0, W, criterion, np.asarray(sel, dtype=int))
+    reporter.phase, reporter.fraction = "done", 1.0
+    reporter.emit(
+        best=final if math.isfinite(final) else None,
+        bound=float(bound.bound) if math.isfinite(bound.bound) else None,
+        iterations=int(iterations),
+    )
     amap = accuracy_map(region, X0, X1) if with_accuracy_map and region is not None else None
     refinement = None
     if refine and W is not None and noise is not None:

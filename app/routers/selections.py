@@ -25,7 +25,7 @@ from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
-from app.runner import in_thread
+from app.runner import engine_progress_callback, in_thread
 from app.schemas.cell import OrderOptions
 from app.schemas.common import RobotRef, StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
@@ -135,7 +135,13 @@ async def create_selection(
             seed,
         )
         with at():
-            result_i = await runner.run("selection", select_for_work, *args, **kwargs)
+            result_i = await runner.run(
+                "selection",
+                select_for_work,
+                *args,
+                **kwargs,
+                progress=engine_progress_callback(),
+            )
         base = task_space_body(result_i, sub_ids, keep_i)
         base |= {"id": new_id(), "created_at": created_at}
         chosen = [int(keep[i]) for i in base["selected_index"]]
@@ -158,6 +164,7 @@ async def create_selection(
                 seed=seed,
                 payload_kg=None if payload is None else [payload[int(i)] for i in keep],
                 compliance=body.compliance,
+                progress=engine_progress_callback(),
             )
         base = SelectionResponse.from_result(
             result, sub_ids, id=new_id(), created_at=created_at

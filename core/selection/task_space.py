@@ -108,7 +108,7 @@ def select_task_space(
         raise SelectionError("criterion I needs the work matrix W or work blocks", "work")
     X0 = np.zeros((L, L)) if prior is None else check_prior(prior, L)
     if reporter.active:
-        reporter.evaluate = functools.partial(_value_of, U, X0, W, criterion)
+        reporter.evaluate = functools.partial(task_space_value, U, X0, W, criterion)
     req = check_required(required, N)
     if (count is None) == (target_rms_mm is None) or (criterion == "D" and count is None):
         raise SelectionError("give exactly one of count and target_rms_mm (D: count)", "count")
@@ -195,7 +195,7 @@ def select_task_space(
     )
 
 
-def _value_of(
+def task_space_value(
     U: np.ndarray, X0: np.ndarray, W: np.ndarray | None, criterion: str, sel: np.ndarray
 ) -> float:
     """``criterion_value`` of a selection as the result computes it: tr(W (X0 + Σ_S A_i)⁻¹)
