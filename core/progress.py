@@ -43,8 +43,11 @@ class Progress:
     best : the criterion of the best complete selection so far, in the units and direction of
         ``SelectionResult.criterion_value``: D ln det(EᵀE) (larger is better), E λ_min(EᵀE)
         (larger), A tr((EᵀE)⁻¹) (smaller), I tr(W C) (smaller); None before the first
-        complete selection (during the first greedy pass). Calibration: the cost ½ Σ r² of the
-        best iterate (smaller is better). At ``"done"`` it equals the result's value.
+        complete selection (during the first greedy pass). It is the exact value of the
+        search's incumbent, which the search ranks by its own (regularized, work-coordinate)
+        criterion: for D and I that order is the exact one, so ``best`` only improves; for E
+        and A the regularization can reorder close selections. At ``"done"`` it equals the
+        result's value. Calibration: the cost ½ Σ r² of the best iterate (smaller is better).
     bound : the certified bound on ``best`` over every selection of ``count`` once known (D: an
         upper bound on ln det; E: upper on λ_min; A, I: lower bounds), else None.
     criterion : ``"D"``, ``"E"``, ``"A"`` or ``"I"`` (selections); None otherwise.
@@ -95,11 +98,11 @@ class Reporter:
         self,
         callback: ProgressCallback | None,
         criterion: str | None = None,
-        period_s: float = PROGRESS_PERIOD_S,
+        period_s: float | None = None,
     ) -> None:
         self.callback = callback
         self.criterion = criterion
-        self.period_s = period_s
+        self.period_s = PROGRESS_PERIOD_S if period_s is None else period_s
         self.start = time.perf_counter()
         self._next = self.start if callback is not None else math.inf
         self.phase = "start"
