@@ -82,3 +82,11 @@ def burn(seconds: float) -> int:
     while time.monotonic() < end:
         n += 1
     return n
+
+
+def report_steps(steps: int, progress: Any = None) -> int:
+    """Report ``steps`` progress dicts through ``progress`` (an engine-call stand-in)."""
+    for i in range(steps):
+        if progress is not None:
+            progress({"phase": "step", "fraction": (i + 1) / steps, "best": float(i)})
+    return steps

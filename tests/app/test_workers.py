@@ -138,3 +138,33 @@ def test_engine_workers_die_with_a_killed_server(tmp_path: Path) -> None:
     finally:
         if server.poll() is None:
             server.kill()
+
+
+@pytest.mark.parametrize("processes", [True, False])
+def test_engine_progress_reaches_the_caller_before_the_reply(processes: bool) -> None:
+    from app.runner import JOB_PROGRESS
+    from app.workers import engine_progress
+
+    from .helpers import report_steps
+
+    runner = EngineRunner(1, Metrics(), processes=processes)
+    runner.start()
+    seen: list[dict] = []
+
+    async def scenario() -> int:
+        token = JOB_PROGRESS.set(lambda **fields: seen.append(fields))
+        try:
+            return await runner.run("selection", report_steps, 5, progress=engine_progress)
+        finally:
+            JOB_PROGRESS.reset(token)
+
+    try:
+        assert asyncio.run(scenario()) == 5
+        steps = [s for s in seen if s.get("phase") == "step"]
+        # every engine report was forwarded, in order, merged with the runner's fields
+        assert [s["fraction"] for s in steps] == [0.2, 0.4, 0.6, 0.8, 1.0]
+        assert steps[-1]["best"] == 4.0 and steps[-1]["operation"] == "selection"
+        # outside a job nobody listens: the call runs the same, nothing is sent
+        assert asyncio.run(runner.run("selection", report_steps, 3, progress=engine_progress)) == 3
+    finally:
+        runner.close()
