@@ -38,6 +38,11 @@ _ARGS.add_argument("--threads", type=int, default=1, help="BLAS threads")
 _ARGS.add_argument("--criteria", action="store_true", help="also run E and A at N = 1,000")
 _ARGS.add_argument("--repeat", type=int, default=3, help="runs of greedy/exchange (median s)")
 _ARGS.add_argument(
+    "--progress",
+    action="store_true",
+    help="also time greedy/exchange with a progress callback (runs interleaved: method+cb rows)",
+)
+_ARGS.add_argument(
     "--criterion-i", action="store_true", help="also the task-space (I) rows (bench/selection_i.py)"
 )
 ARGS = _ARGS.parse_args()
@@ -117,15 +122,64 @@ def main() -> None:
         print(line)
 
 
+#: Seconds spent in the progress machinery (Reporter.emit and .offer: the exact criterion of
+#: the incumbent, the callback, the copies), summed by the wrappers :func:`_timed` installs.
+SPENT = {"s": 0.0}
+
+
+def _timed(fn):
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            SPENT["s"] += time.perf_counter() - t
+
+    return wrapper
+
+
+if ARGS.progress:
+    import core.progress  # noqa: E402
+
+    core.progress.Reporter.emit = _timed(core.progress.Reporter.emit)
+    core.progress.Reporter.offer = _timed(core.progress.Reporter.offer)
+
+
 def run_case(model, robot, kinds, cand, n, m, methods, checks) -> None:
     results = {}
     for method in methods:
-        times = []
-        for _ in range(ARGS.repeat if method in ("greedy", "exchange") else 1):
-            t = time.perf_counter()
-            res = select_poses(model, cand.q_deg, cand.kinds, m, method=method, seed=ARGS.seed)
-            times.append(time.perf_counter() - t)
+        times: list[float] = []
+        times_cb: list[float] = []
+        cpu: dict[bool, list[float]] = {False: [], True: []}  # CPU s: robust to other load
+        reports: list[object] = []
+        spent: list[float] = []
+        timed = method in ("greedy", "exchange")
+        for _ in range(ARGS.repeat if timed else 1):
+            # with --progress, runs without and with a callback alternate (same load for both)
+            SPENT["s"] = 0.0
+            for cb in (None, reports.append) if ARGS.progress and timed else (None,):
+                t, c = time.perf_counter(), time.process_time()
+                res = select_poses(
+                    model, cand.q_deg, cand.kinds, m, method=method, seed=ARGS.seed, progress=cb
+                )
+                (times if cb is None else times_cb).append(time.perf_counter() - t)
+                cpu[cb is not None].append(time.process_time() - c)
+                if cb is not None:
+                    spent.append(SPENT["s"])
+                if cb is not None:
+                    res_cb = res
         results[method] = (res, float(np.median(times)))
+        if times_cb:
+            same = res_cb.selected.tolist() == res.selected.tolist()
+            results[f"{method}+cb"] = (res_cb, float(np.median(times_cb)))
+            c0, c1 = float(np.median(cpu[False])), float(np.median(cpu[True]))
+            checks.append(
+                f"progress callback overhead ({robot}, {kinds}, N={n}, M={m}, {method}): median "
+                f"CPU {c0:.3f} s -> {c1:.3f} s ({c1 / c0 - 1.0:+.1%}; wall {np.median(times):.3f}"
+                f" -> {np.median(times_cb):.3f} s), {len(reports) / len(times_cb):.1f} reports "
+                f"per run, {np.median(spent) * 1e3:.2f} ms in the progress code "
+                f"({np.median(spent) / c1:.2%}), same selection: {same}"
+            )
     ref = next((results[k][0] for k in ("auto", "relaxation") if k in results), None)
     bound = ref.bound if ref is not None else None
     L = len(next(iter(results.values()))[0].parameters)
