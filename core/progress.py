@@ -75,7 +75,7 @@ def check_progress(progress: object) -> ProgressCallback | None:
             f"expected a callable taking a Progress, or None; got {type(progress).__name__}",
             field="progress",
         )
-    return progress  # type: ignore[return-value]
+    return progress
 
 
 def _identity(value: float) -> float:

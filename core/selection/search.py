@@ -123,11 +123,11 @@ def exchange(
     candidate can improve (E: at most :attr:`_ECriterion.exchange_shortlist` candidates).
     """
     if crit.name == "D":
-        out = _exchange_d(
+        done = _exchange_d(
             crit.U, crit.component_major(), selected, n_fixed, clock, crit.delta, max_swaps
         )
-        clock.progress.offer(out.value, out.selected)
-        return out
+        clock.progress.offer(done.value, done.selected)
+        return done
     U = crit.U
     N, r, _ = U.shape
     sel = np.array(selected, dtype=int)
