@@ -36,6 +36,7 @@ from core.jacobian import stacked_jacobian
 from core.kinematics import walk_chain
 from core.measurement_set import MeasurementSet
 from core.measurements import Noise, row_layout
+from core.progress import evaluated
 from core.robot import RobotModel
 
 #: Normal-consistency factor of the median absolute deviation (σ = 1.4826 · MAD).
@@ -207,6 +208,7 @@ def least_squares_fit(
     """One nonlinear least-squares fit over ``names`` (internal units), other values ``base``."""
 
     def fun(theta: np.ndarray) -> np.ndarray:
+        evaluated()  # progress: one residual evaluation (a no-op outside a reported call)
         r = prob.raw_values(prob.values_for(names, theta, base)) / prob.sigma
         return r if rows is None else r[rows]
 

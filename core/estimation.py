@@ -73,6 +73,7 @@ from core.measurement_set import MeasurementError, MeasurementSet
 from core.measurements import Noise
 from core.model_selection import Criterion, ModelSelection, select_for_problem
 from core.prediction import predicted_tcp_rms_mm
+from core.progress import ProgressCallback, Reporter, check_progress, enter_phase, reporting
 from core.robot import ANGLE_FIELDS, RAD_PER_MICRORAD, ModelError, RobotModel
 from core.validation import ValidationSource, holdout_split
 from core.vocabulary import ROBUST_LOSSES, RobustLoss, Status
@@ -221,6 +222,7 @@ def calibrate(
     seed: int = 0,
     assess: bool = True,
     compliance: bool = False,
+    progress: ProgressCallback | None = None,
 ) -> CalibrationResult:
     """Estimate the geometric parameters from measurements (module docstring for the method).
 
@@ -248,6 +250,11 @@ def calibrate(
         (:mod:`core.assessment`); False for the fit alone.
     compliance : also estimate the joint compliances ``j{i}.compliance`` the measurements
         identify (they need payloads, ``MeasurementSet.payload_kg``).
+    progress : a :class:`core.progress.Progress` callback: the phases ``fit`` (with the model
+        selection), ``robust``, ``assessment`` (the folds), ``done``, and the residual
+        ``evaluations`` of every fit so far, at most every
+        :data:`core.progress.PROGRESS_PERIOD_S` s (``best`` and ``bound`` stay None: the fits
+        are on different parameter sets and rows, their costs do not compare).
 
     Returns
     -------
@@ -257,18 +264,9 @@ def calibrate(
     ------
     EstimationError for caller mistakes, naming the field.
     """
-    with single_threaded_blas():  # small dense problems: BLAS threads only contend
-        source: ValidationSource = "validation"
-        if holdout is not None:
-            if validation is not None:
-                raise EstimationError(
-                    "give either 'validation' measurements or a 'holdout' fraction, not both",
-                    field="holdout",
-                )
-            _check_measurements(nominal, measurements, "measurements")
-            measurements, validation = holdout_split(measurements, holdout, seed)
-            source = "holdout"
-        result = _calibrate(
+    reporter = Reporter(check_progress(progress))
+    with single_threaded_blas(), reporting(reporter):  # BLAS threads only contend here
+        result = _calibrate_steps(
             nominal,
             measurements,
             parameters,
@@ -278,23 +276,72 @@ def calibrate(
             max_iterations,
             criterion,
             drop,
-            compliance,
-        )
-        if not assess:
-            return result
-        return with_assessment(
-            result,
-            nominal,
-            measurements,
-            parameters,
-            noise,
-            robust,
-            validation,
-            source,
+            holdout,
             folds,
             seed,
-            max_iterations,
+            assess,
+            compliance,
         )
+    reporter.phase, reporter.fraction = "done", 1.0
+    reporter.emit(iterations=result.iterations)
+    return result
+
+
+def _calibrate_steps(
+    nominal: RobotModel,
+    measurements: MeasurementSet,
+    parameters: Sequence[str] | None,
+    noise: Noise | None,
+    robust: str,
+    validation: MeasurementSet | None,
+    max_iterations: int,
+    criterion: Criterion,
+    drop: bool,
+    holdout: float | None,
+    folds: int | None,
+    seed: int,
+    assess: bool,
+    compliance: bool,
+) -> CalibrationResult:
+    """:func:`calibrate` after its progress set-up: holdout, the fit, the assessment."""
+    source: ValidationSource = "validation"
+    if holdout is not None:
+        if validation is not None:
+            raise EstimationError(
+                "give either 'validation' measurements or a 'holdout' fraction, not both",
+                field="holdout",
+            )
+        _check_measurements(nominal, measurements, "measurements")
+        measurements, validation = holdout_split(measurements, holdout, seed)
+        source = "holdout"
+    result = _calibrate(
+        nominal,
+        measurements,
+        parameters,
+        noise,
+        robust,
+        validation,
+        max_iterations,
+        criterion,
+        drop,
+        compliance,
+    )
+    if not assess:
+        return result
+    enter_phase("assessment")
+    return with_assessment(
+        result,
+        nominal,
+        measurements,
+        parameters,
+        noise,
+        robust,
+        validation,
+        source,
+        folds,
+        seed,
+        max_iterations,
+    )
 
 
 @dataclass
@@ -596,9 +643,11 @@ def _calibrate(
     )
     names, fixed = _choose_parameters(prob, nominal, parameters)
     run = _Run(base=prob.values0.copy(), names=names)
+    enter_phase("fit")
     model = _fit_and_grow(prob, run, fixed, max_iterations, sigma_known, criterion, drop)
     dof = prob.n_rows - len(run.names)
     dof_factor = math.sqrt(prob.n_rows / dof) if dof > 0 else 1.0
+    enter_phase("robust")
     robust_fit = _robust_refit(prob, run, robust, sigma_known, dof_factor, max_iterations)
     if robust != "none":
         model = prob.model_for(run.base)

@@ -11,9 +11,11 @@ float per iteration: the search, and so the result, is the same with or without 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,13 +35,13 @@ class Progress:
 
     Attributes
     ----------
-    phase : what runs now: a selection phase (:data:`SELECTION_PHASES`; the I search adds
-        ``"search"``), a calibration's ``"estimate"``, or ``"done"``.
+    phase : what runs now: a selection phase (:data:`SELECTION_PHASES`), a calibration's
+        ``"fit"``, ``"robust"`` or ``"assessment"``; ``"done"`` at the end.
     fraction : 0..1, share of the current phase's work done when it is known in advance
         (greedy: poses picked of ``count``; restarts: restarts run of their number); None when it
         is not (an exchange or a relaxation stops when nothing improves).
     iterations : accepted exchange swaps so far (selections; ``SelectionResult.iterations`` at
-        the end), or solver iterations (calibration).
+        the end); calibration: 0 while it runs, the result's iterations at ``"done"``.
     best : the criterion of the best complete selection so far, in the units and direction of
         ``SelectionResult.criterion_value``: D ln det(EᵀE) (larger is better), E λ_min(EᵀE)
         (larger), A tr((EᵀE)⁻¹) (smaller), I tr(W C) (smaller); None before the first
@@ -47,11 +49,13 @@ class Progress:
         search's incumbent, which the search ranks by its own (regularized, work-coordinate)
         criterion: for D and I that order is the exact one, so ``best`` only improves; for E
         and A the regularization can reorder close selections. At ``"done"`` it equals the
-        result's value. Calibration: the cost ½ Σ r² of the best iterate (smaller is better).
+        result's value. Calibration: None.
     bound : the certified bound on ``best`` over every selection of ``count`` once known (D: an
         upper bound on ln det; E: upper on λ_min; A, I: lower bounds), else None.
     criterion : ``"D"``, ``"E"``, ``"A"`` or ``"I"`` (selections); None otherwise.
-    evaluations : residual evaluations so far (calibration); None for selections.
+    evaluations : residual evaluations of every least-squares fit so far (calibration: the
+        model selection's, the robust re-fit's and the assessment folds' included); None for
+        selections.
     elapsed_s : seconds since the call started.
     """
 
@@ -196,3 +200,40 @@ class Reporter:
         self.callback(Progress(**fields))  # type: ignore[arg-type]
         self.reports += 1
         self._next = time.perf_counter() + self.period_s
+
+
+#: The reporter of the calibration running in this context (:func:`reporting`); the fits deep
+#: inside it (model selection, robust re-fit, assessment folds) count their evaluations on it
+#: without a parameter threaded through every step.
+_ACTIVE: ContextVar[Reporter | None] = ContextVar("core_progress_reporter", default=None)
+
+
+@contextlib.contextmanager
+def reporting(reporter: Reporter) -> Iterator[Reporter]:
+    """Make ``reporter`` the :func:`active_reporter` inside the block (None without callback)."""
+    token = _ACTIVE.set(reporter if reporter.active else None)
+    try:
+        yield reporter
+    finally:
+        _ACTIVE.reset(token)
+
+
+def active_reporter() -> Reporter | None:
+    """The reporter set by :func:`reporting` (None outside, or without a callback)."""
+    return _ACTIVE.get()
+
+
+def evaluated() -> None:
+    """One residual evaluation of a calibration fit, counted on the active reporter."""
+    reporter = _ACTIVE.get()
+    if reporter is not None:
+        reporter.evaluations = (reporter.evaluations or 0) + 1
+        if reporter.due():
+            reporter.emit()
+
+
+def enter_phase(phase: str) -> None:
+    """The active reporter's calibration enters ``phase`` (no-op without one)."""
+    reporter = _ACTIVE.get()
+    if reporter is not None:
+        reporter.enter(phase)

@@ -26,7 +26,7 @@ from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
 from app.responses import finite_json
-from app.runner import EngineRunner, in_thread
+from app.runner import EngineRunner, engine_progress_callback, in_thread
 from app.schemas.calibrations import CalibrationRequest, CalibrationResponse, Measurement, Robust
 from app.schemas.common import IDENTIFIER_PATTERN, Noise, RobotRef, StoredList
 from app.schemas.observability import ObservabilityResponse
@@ -97,8 +97,11 @@ def measurement_set(
     return ms, ids, warnings
 
 
-def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
-    """Calibrate, then the observability of the measured set for the estimated parameters."""
+def _compute(
+    job: Job, progress: Any = None
+) -> tuple[CalibrationResult, ObservabilityResponse | None, str | None]:
+    """Calibrate, then the observability of the measured set for the estimated parameters
+    (``progress``: :func:`core.estimation.calibrate`'s, e.g. app.workers.engine_progress)."""
     result = calibrate(
         job.nominal,
         job.measurements,
@@ -113,6 +116,7 @@ def _compute(job: Job) -> tuple[CalibrationResult, ObservabilityResponse | None,
         folds=None if job.validation is not None or job.holdout is not None else job.folds,
         seed=job.seed,
         compliance=job.compliance,
+        progress=progress,
     )
     analysis, note = None, None
     fitted = job.measurements.subset(job.fitted())
@@ -137,7 +141,7 @@ async def run_job(
     """Calibrate, store the calibrated robot and the result (committed), return the response."""
     with at():
         result, analysis, note = await runner.run_limited(
-            "calibration", job.time_limit_s, _compute, job
+            "calibration", job.time_limit_s, _compute, job, progress=engine_progress_callback()
         )
     robot = result.model.to_dict()
     robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"

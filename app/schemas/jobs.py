@@ -19,9 +19,10 @@ class JobAccepted(BaseModel):
 
 class JobProgress(BaseModel):
     """How far a job is. ``phase``: queued, started, the engine's phase while it reports one
-    (selections: greedy, exchange, bound, guided, restarts, polish, done), else the operation
-    running, then the final status. Selections also give the best criterion so far and the
-    certified bound. Every field is null when unknown."""
+    (selections: greedy, exchange, bound, guided, restarts, polish, done; calibrations: fit,
+    robust, assessment, done), else the operation running, then the final status. Selections
+    also give the best criterion so far and the certified bound. Every field is null when
+    unknown."""
 
     model_config = {"extra": "allow"}
 

@@ -158,3 +158,30 @@ def test_a_reporter_without_callback_reports_nothing_and_keeps_nothing():
     r.emit()
     assert [p.phase for p in got] == ["greedy", "greedy"] and got[-1].best == 2.0
     assert got[-1].bound is None
+
+
+def test_a_calibration_reports_its_phases_and_evaluations_and_is_unchanged(monkeypatch):
+    from core.estimation import calibrate
+    from core.measurements import Noise
+    from core.simulation import simulate_measurements
+
+    monkeypatch.setattr(core.progress, "PROGRESS_PERIOD_S", 0.0)
+    real, nominal = load_example("seed", "real"), load_example("seed", "nominal")
+    q = generate_candidates(nominal, 40, "position", seed=9).q_deg
+    noise = Noise(position_mm=0.02, orientation_deg=0.01)
+    ms = simulate_measurements(real, q, "position", noise, seed=3)
+    got: list[Progress] = []
+    res = calibrate(nominal, ms, noise=noise, robust="huber", folds=3, progress=got.append)
+    plain = calibrate(nominal, ms, noise=noise, robust="huber", folds=3)
+    assert np.array_equal(
+        res.model.parameter_vector(res.parameters), plain.model.parameter_vector(plain.parameters)
+    )
+    assert res.iterations == plain.iterations
+    phases = [p.phase for p in got]
+    assert phases[-1] == "done" and {"fit", "robust", "assessment"} <= set(phases)
+    assert phases.index("fit") < phases.index("robust") < phases.index("assessment")
+    evaluations = [p.evaluations or 0 for p in got]
+    assert evaluations == sorted(evaluations) and evaluations[-1] > 0
+    assert got[-1].iterations == res.iterations and got[-1].best is None
+    # the fits outside a reported call count nothing (no reporter is left active)
+    assert core.progress.active_reporter() is None
