@@ -3,23 +3,51 @@
 Rows here are persistence only; the API's pydantic schemas (:mod:`app.schemas`) and the engine's
 dataclasses (:mod:`core`) are separate. Each stored result is the JSON body the API returned,
 with the request that produced it. Every write commits before the call returns.
+
+Every stored row belongs to a workspace (column ``workspace``, default ``"default"``): a
+:class:`Store` reads and writes the rows of its :attr:`Store.workspace` only (the built-in
+example robots are visible to every workspace); :meth:`Store.scoped` gives the view of another
+workspace over the same connection pool (app.access: the workspace of the request's API key).
 """
 
 from __future__ import annotations
 
+import copy
 import uuid
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, String, create_engine, event, select, text
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    String,
+    create_engine,
+    event,
+    inspect,
+    or_,
+    select,
+    text,
+)
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, OperationalError, ProgrammingError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+#: The workspace of rows stored before workspaces existed, of ``OBSERVA_API_KEY`` and of an
+#: open service (no key configured).
+DEFAULT_WORKSPACE = "default"
+#: The ``source`` of the built-in example robots, visible to every workspace.
+EXAMPLE_SOURCE = "example"
 
 
 class Base(DeclarativeBase):
     """Declarative base of the store's tables."""
+
+
+def _workspace_column() -> Mapped[str]:
+    return mapped_column(
+        String(64), default=DEFAULT_WORKSPACE, server_default=DEFAULT_WORKSPACE, index=True
+    )
 
 
 class RobotRow(Base):
@@ -31,6 +59,7 @@ class RobotRow(Base):
     body: Mapped[dict[str, Any]] = mapped_column(JSON)
     source: Mapped[str] = mapped_column(String(32), default="user")
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
 
 
 class SelectionRow(Base):
@@ -41,6 +70,7 @@ class SelectionRow(Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
 
 
 class CalibrationRow(Base):
@@ -51,6 +81,55 @@ class CalibrationRow(Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
+
+
+class ApiKeyRow(Base):
+    """An API key (app.access): a client's workspace and scope, and a keyed hash of its secret
+    (never the secret itself)."""
+
+    __tablename__ = "api_keys"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    workspace: Mapped[str] = mapped_column(String(64), index=True)
+    scope: Mapped[str] = mapped_column(String(16))
+    name: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    salt: Mapped[str] = mapped_column(String(64))
+    digest: Mapped[str] = mapped_column(String(128))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+#: Tables whose rows belong to a workspace (migrated by :func:`add_workspace_columns`).
+WORKSPACE_TABLES = (RobotRow, SelectionRow, CalibrationRow)
+
+
+def add_workspace_columns(engine: Engine) -> list[str]:
+    """Give tables created before workspaces existed their ``workspace`` column (default
+    ``"default"``: every old row belongs to the default workspace) and its index; the names of
+    the tables changed. ``create_all`` never alters an existing table, hence this step."""
+    changed: list[str] = []
+    for table in (t.__table__ for t in WORKSPACE_TABLES):
+        columns = {c["name"] for c in inspect(engine).get_columns(table.name)}
+        if "workspace" in columns:
+            continue
+        ddl = (
+            f"ALTER TABLE {table.name} ADD COLUMN workspace VARCHAR(64)"
+            f" NOT NULL DEFAULT '{DEFAULT_WORKSPACE}'"
+        )
+        try:
+            with engine.begin() as connection:
+                connection.execute(text(ddl))
+        except (OperationalError, ProgrammingError):
+            # Another process starting on the same database added it first: fine if it is there.
+            columns = {c["name"] for c in inspect(engine).get_columns(table.name)}
+            if "workspace" not in columns:
+                raise
+            continue
+        changed.append(table.name)
+        for index in table.indexes:
+            if "workspace" in index.columns:
+                index.create(engine, checkfirst=True)
+    return changed
 
 
 class ConflictError(ValueError):
@@ -90,16 +169,26 @@ def make_engine(url: str) -> Engine:
 class Store:
     """Typed access to the tables; every method opens its own session and commits."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, workspace: str = DEFAULT_WORKSPACE) -> None:
         self.engine = engine
+        self.workspace = workspace
         self._sessions = sessionmaker(engine, expire_on_commit=False)
 
     @classmethod
     def open(cls, url: str) -> Store:
-        """Connect to ``url`` and create missing tables."""
+        """Connect to ``url``, create missing tables and add missing workspace columns."""
         engine = make_engine(url)
         Base.metadata.create_all(engine)
+        add_workspace_columns(engine)
         return cls(engine)
+
+    def scoped(self, workspace: str) -> Store:
+        """The same store (same connection pool) seen from ``workspace``."""
+        if workspace == self.workspace:
+            return self
+        view = copy.copy(self)
+        view.workspace = workspace
+        return view
 
     def close(self) -> None:
         """Release the connection pool."""
@@ -125,6 +214,7 @@ class Store:
             body=body,
             source=source,
             created_at=_now(),
+            workspace=self.workspace,
         )
         with self._session() as session:
             session.add(row)
@@ -145,17 +235,25 @@ class Store:
         except ConflictError:  # another process stored it meanwhile: same outcome
             return
 
+    def _visible_robot(self) -> Any:
+        """The robots this workspace sees: its own and the built-in examples."""
+        return or_(RobotRow.workspace == self.workspace, RobotRow.source == EXAMPLE_SOURCE)
+
     def get_robot(self, robot_id: str) -> dict[str, Any] | None:
-        """``{"id", "source", "created_at", "robot"}`` or None."""
+        """``{"id", "source", "created_at", "robot"}``, or None (also when the robot belongs to
+        another workspace)."""
         with self._session() as session:
-            row = session.get(RobotRow, robot_id)
+            row = session.scalars(
+                select(RobotRow).where(RobotRow.id == robot_id, self._visible_robot())
+            ).first()
             return None if row is None else _robot_out(row)
 
     def list_robots(self, limit: int = 1000, offset: int = 0) -> list[dict[str, Any]]:
-        """Stored robots, oldest first."""
+        """The robots this workspace sees, oldest first."""
         with self._session() as session:
             rows = session.scalars(
                 select(RobotRow)
+                .where(self._visible_robot())
                 .order_by(RobotRow.created_at, RobotRow.id)
                 .offset(offset)
                 .limit(limit)
@@ -169,22 +267,32 @@ class Store:
         """Store a ``"selection"`` or ``"calibration"`` with its request; commits."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
-            session.add(table(id=result_id, request=request, result=result, created_at=_now()))
+            row = table(
+                id=result_id,
+                request=request,
+                result=result,
+                created_at=_now(),
+                workspace=self.workspace,
+            )
+            session.add(row)
             session.commit()
 
     def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
-        """The stored response body of a selection or calibration, or None."""
+        """The stored response body of a selection or calibration of this workspace, or None."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             row = session.get(table, result_id)
-            return None if row is None else dict(row.result)
+            if row is None or row.workspace != self.workspace:
+                return None
+            return dict(row.result)
 
     def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
-        """``{"id", "created_at"}`` of stored results, newest first."""
+        """``{"id", "created_at"}`` of this workspace's stored results, newest first."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             rows = session.execute(
                 select(table.id, table.created_at)
+                .where(table.workspace == self.workspace)
                 .order_by(table.created_at.desc(), table.id)
                 .offset(offset)
                 .limit(limit)

@@ -1,14 +1,15 @@
-"""Request dependencies (``Annotated`` aliases): settings, store, engine runner, API key, and
-robot resolution (inline ``robot`` or stored ``robot_id``)."""
+"""Request dependencies (``Annotated`` aliases): settings, store (seen from the workspace of the
+request's API key), engine runner, API key and scope, and robot resolution (inline ``robot`` or
+stored ``robot_id``)."""
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
+from app.access import PRINCIPAL_SCOPE_KEY, Principal, authenticate, needed_scope
 from app.convert import robot_model
 from app.db import Store
 from app.errors import NotFoundError
@@ -24,8 +25,12 @@ def get_app_settings(request: Request) -> Settings:
 
 
 def get_store(request: Request) -> Store:
-    """The app's store (opened in the lifespan)."""
-    return request.app.state.store
+    """The app's store (opened in the lifespan), seen from the workspace of the request's key
+    (:func:`require_api_key`, a dependency of every ``/v1`` router, runs first and records it);
+    routes outside ``/v1`` (``/readyz``) get the default workspace's view."""
+    store: Store = request.app.state.store
+    principal = getattr(request.state, "principal", None)
+    return store if principal is None else store.scoped(principal.workspace)
 
 
 def get_runner(request: Request) -> EngineRunner:
@@ -38,27 +43,40 @@ StoreDep = Annotated[Store, Depends(get_store)]
 RunnerDep = Annotated[EngineRunner, Depends(get_runner)]
 
 _key_header = APIKeyHeader(
-    name="X-API-Key", auto_error=False, description="The service's API key, when one is set."
+    name="X-API-Key",
+    auto_error=False,
+    description="An API key: OBSERVA_API_KEY, or one made by 'observa keys create'.",
 )
 _bearer = HTTPBearer(auto_error=False, description="Alternatively: Authorization: Bearer <key>.")
 
 
-def require_api_key(
+async def require_api_key(
+    request: Request,
     settings: SettingsDep,
     header_key: Annotated[str | None, Security(_key_header)] = None,
     bearer: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)] = None,
-) -> None:
-    """401 unless the configured API key (if any) is given; constant-time comparison."""
-    expected = settings.api_key
-    if expected is None:
-        return
-    given = header_key if header_key is not None else (bearer.credentials if bearer else None)
-    if given is None or not hmac.compare_digest(given.encode(), expected.encode()):
+) -> Principal:
+    """The request's principal (app.access): 401 unless the key (if any is required) is
+    ``OBSERVA_API_KEY`` or an active stored key; 403 when its scope is too weak for the method.
+    Recorded on ``request.state.principal`` for :func:`get_store`."""
+    principal = request.scope.get(PRINCIPAL_SCOPE_KEY)  # set by in-process code only
+    if not isinstance(principal, Principal):
+        given = header_key if header_key is not None else (bearer.credentials if bearer else None)
+        store: Store = request.app.state.store
+        principal = await in_thread(authenticate, store, settings.api_key, given)
+    if principal is None:
         raise HTTPException(
             401,
-            "missing or wrong API key: send it in the X-API-Key header",
+            "missing, wrong or revoked API key: send it in the X-API-Key header",
             headers={"WWW-Authenticate": "Bearer"},
         )
+    needed = needed_scope(request.method)
+    if not principal.allows(needed):
+        raise HTTPException(
+            403, f"this API key's scope is {principal.scope!r}; {request.method} needs {needed!r}"
+        )
+    request.state.principal = principal
+    return principal
 
 
 async def resolve_robot(ref: RobotRef, store: Store) -> RobotModel:

@@ -33,7 +33,7 @@ def test_api_key_required_on_every_v1_route(make_client) -> None:
 def test_key_comparison_is_constant_time(make_client, monkeypatch) -> None:
     import hmac
 
-    import app.deps
+    import app.access
 
     calls = []
     real = hmac.compare_digest
@@ -42,7 +42,7 @@ def test_key_comparison_is_constant_time(make_client, monkeypatch) -> None:
         calls.append((a, b))
         return real(a, b)
 
-    monkeypatch.setattr(app.deps.hmac, "compare_digest", spy)
+    monkeypatch.setattr(app.access.hmac, "compare_digest", spy)
     client = make_client(api_key="k")
     client.post("/v1/fk", json=FK, headers={"X-API-Key": "nope"})
     assert calls == [(b"nope", b"k")]
