@@ -1,9 +1,11 @@
 """The ``observa`` command: ``observa serve`` (uvicorn), ``observa study`` (:mod:`app.study`),
-``observa --version``."""
+``observa keys create|list|revoke`` (API keys in the store of ``OBSERVA_DATABASE_URL``,
+:mod:`app.access`), ``observa --version``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from collections.abc import Sequence
 
 from app.version import __version__
@@ -21,6 +23,62 @@ def _serve(args: argparse.Namespace) -> int:
         log_level=args.log_level,
     )
     return 0
+
+
+def _keys(args: argparse.Namespace) -> int:
+    from app.access import AccessError, KeyStore
+    from app.db import Store
+    from app.settings import Settings
+
+    store = Store.open(Settings.from_env().database_url)
+    try:
+        keys = KeyStore(store)
+        if args.keys_command == "create":
+            try:
+                key_id, token = keys.create(args.workspace, args.scope, args.name)
+            except AccessError as exc:
+                print(f"observa keys create: {exc}", file=sys.stderr)
+                return 2
+            about = f"key {key_id}: workspace {args.workspace!r}, scope {args.scope!r}"
+            print(about, file=sys.stderr)
+            print("the token is shown only now (the store keeps a hash of it):", file=sys.stderr)
+            print(token)
+            return 0
+        if args.keys_command == "list":
+            print("id\tworkspace\tscope\tname\tcreated_at\trevoked_at")
+            for key in keys.list():
+                cells = (key["id"], key["workspace"], key["scope"], key["name"] or "-")
+                times = (key["created_at"], key["revoked_at"] or "-")
+                print("\t".join((*cells, *times)))
+            return 0
+        if keys.revoke(args.id):
+            print(f"key {args.id} revoked", file=sys.stderr)
+            return 0
+        print(f"observa keys revoke: no active key with id {args.id!r}", file=sys.stderr)
+        return 1
+    finally:
+        store.close()
+
+
+def _add_keys_parser(commands: argparse._SubParsersAction) -> None:
+    from app.access import SCOPES
+
+    keys = commands.add_parser(
+        "keys",
+        help="manage API keys (in the store of OBSERVA_DATABASE_URL)",
+        description="API keys, each of one workspace and one scope (read: GET; write: also "
+        "POST and DELETE; admin: everything). Results stored with a key belong to its "
+        "workspace. The store keeps a hash of each token, never the token.",
+    )
+    sub = keys.add_subparsers(dest="keys_command", required=True)
+    create = sub.add_parser("create", help="create a key and print its token (once)")
+    create.add_argument("--workspace", required=True, help="the key's workspace, e.g. cell-3")
+    create.add_argument("--scope", required=True, choices=SCOPES, help="what the key may do")
+    create.add_argument("--name", default=None, help="a note saying whose key it is")
+    sub.add_parser("list", help="list keys (id, workspace, scope, name, created, revoked)")
+    revoke = sub.add_parser("revoke", help="revoke a key: its token gets 401 from now on")
+    revoke.add_argument("id", help="the key's id (from 'observa keys list')")
+    keys.set_defaults(handler=_keys)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["critical", "error", "warning", "info", "debug", "trace"],
     )
     serve.set_defaults(handler=_serve)
+    _add_keys_parser(commands)
     # The study's own options are parsed by app.study (imported only when asked for).
     commands.add_parser(
         "study",

@@ -36,6 +36,9 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 #: The workspace of rows stored before workspaces existed, of ``OBSERVA_API_KEY`` and of an
 #: open service (no key configured).
 DEFAULT_WORKSPACE = "default"
+#: The workspace of a store view that belongs to no workspace (app.deps gives it to routes that
+#: run without an API key check): it reads no stored result and cannot write one.
+NO_WORKSPACE = ""
 #: The ``source`` of the built-in example robots, visible to every workspace.
 EXAMPLE_SOURCE = "example"
 
@@ -202,6 +205,12 @@ class Store:
     def _session(self) -> Session:
         return self._sessions()
 
+    def _writer(self) -> str:
+        """The workspace rows written now belong to (a view of no workspace writes nothing)."""
+        if self.workspace == NO_WORKSPACE:
+            raise RuntimeError("this store view belongs to no workspace: it cannot store results")
+        return self.workspace
+
     # ------------------------------------------------------------------ robots
     def put_robot(
         self, body: dict[str, Any], robot_id: str | None = None, source: str = "user"
@@ -214,7 +223,7 @@ class Store:
             body=body,
             source=source,
             created_at=_now(),
-            workspace=self.workspace,
+            workspace=self._writer(),
         )
         with self._session() as session:
             session.add(row)
@@ -272,7 +281,7 @@ class Store:
                 request=request,
                 result=result,
                 created_at=_now(),
-                workspace=self.workspace,
+                workspace=self._writer(),
             )
             session.add(row)
             session.commit()

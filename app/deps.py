@@ -11,7 +11,7 @@ from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBea
 
 from app.access import PRINCIPAL_SCOPE_KEY, Principal, authenticate, needed_scope
 from app.convert import robot_model
-from app.db import Store
+from app.db import NO_WORKSPACE, Store
 from app.errors import NotFoundError
 from app.runner import EngineRunner, in_thread
 from app.schemas.common import RobotRef
@@ -26,11 +26,12 @@ def get_app_settings(request: Request) -> Settings:
 
 def get_store(request: Request) -> Store:
     """The app's store (opened in the lifespan), seen from the workspace of the request's key
-    (:func:`require_api_key`, a dependency of every ``/v1`` router, runs first and records it);
-    routes outside ``/v1`` (``/readyz``) get the default workspace's view."""
+    (:func:`require_api_key`, a dependency of every ``/v1`` router, runs first and records it).
+    Without a recorded principal (``/readyz``) the view belongs to no workspace: it reads no
+    stored result and writes none (fails closed)."""
     store: Store = request.app.state.store
     principal = getattr(request.state, "principal", None)
-    return store if principal is None else store.scoped(principal.workspace)
+    return store.scoped(NO_WORKSPACE if principal is None else principal.workspace)
 
 
 def get_runner(request: Request) -> EngineRunner:
@@ -79,11 +80,12 @@ async def require_api_key(
     return principal
 
 
-async def resolve_robot(ref: RobotRef, store: Store) -> RobotModel:
-    """The core model of a request's inline ``robot`` or stored ``robot_id`` (404 if unknown)."""
+async def resolve_robot(ref: RobotRef, store: Store, field: str = "robot_id") -> RobotModel:
+    """The core model of a request's inline ``robot`` or stored ``robot_id`` (404 naming
+    ``field`` if unknown, or stored by another workspace)."""
     if ref.robot is not None:
         return robot_model(ref.robot)
     stored = await in_thread(store.get_robot, ref.robot_id)
     if stored is None:
-        raise NotFoundError(f"robot_id: no stored robot with id {ref.robot_id!r}")
-    return robot_model(stored["robot"], ("robot_id",))
+        raise NotFoundError(f"{field}: no stored robot with id {ref.robot_id!r}")
+    return robot_model(stored["robot"], (field,))

@@ -46,8 +46,14 @@ Where to measure a robot for calibration, and the calibration itself.
 Units everywhere: **mm** and **degrees**. Every request that takes `robot` (an inline model) also
 takes `robot_id` of a stored one; the seed paper's robot is stored as `seed`.
 Errors: 422 with the field path and a sentence, 404 unknown ids, 413 over the body limit,
-401 without the API key (when `OBSERVA_API_KEY` is set); 500 is a defect of the service and
-carries a `request_id` (also in the `X-Request-ID` header of every response) to quote.
+401 without a valid API key (when `OBSERVA_API_KEY` is set or keys were made with
+`observa keys create`), 403 when the key's scope is too weak (read: GET; write: also POST and
+DELETE; admin: everything); 500 is a defect of the service and carries a `request_id` (also in
+the `X-Request-ID` header of every response) to quote.
+
+Access: every stored result (robots, selections, calibrations) belongs to the workspace of the
+key that made it, and is a 404 for keys of other workspaces; the built-in example robots are
+visible to all. `OBSERVA_API_KEY` is an admin key of the workspace `default`.
 """
 
 

@@ -71,7 +71,8 @@ class Settings:
     database_url : SQLAlchemy URL of the store (``OBSERVA_DATABASE_URL``); default a SQLite file
         under ``$XDG_DATA_HOME/observa/``.
     api_key : when set (``OBSERVA_API_KEY``), every ``/v1`` call needs it in ``X-API-Key``
-        (or ``Authorization: Bearer <key>``).
+        (or ``Authorization: Bearer <key>``), or a key made by ``observa keys create``; it is
+        an admin key of the workspace ``default`` (app.access).
     max_body_bytes : largest accepted request body, bytes (``OBSERVA_MAX_BODY_BYTES``).
     max_candidates : most poses/candidates/measurements in one request
         (``OBSERVA_MAX_CANDIDATES``).

@@ -51,7 +51,8 @@ async def compensate_targets(
     if body.nominal is None and nominal_id is None and body.q is not None and body.robot_id:
         nominal_id = await _nominal_of_calibrated(body.robot_id, store)
     if body.nominal is not None or nominal_id is not None:
-        nominal = await resolve_robot(RobotRef(robot=body.nominal, robot_id=nominal_id), store)
+        ref = RobotRef(robot=body.nominal, robot_id=nominal_id)
+        nominal = await resolve_robot(ref, store, "nominal_robot_id")
         if nominal.n_joints != model.n_joints:
             raise InputError(
                 ("body", "nominal"),

@@ -181,7 +181,7 @@ class StoredList(BaseModel):
 
 
 class Problem(BaseModel):
-    """An error that is not about one field (401, 404, 409, 413, 503)."""
+    """An error that is not about one field (401, 403, 404, 409, 413, 503)."""
 
     detail: str = Field(description="What went wrong, in a sentence.")
 
@@ -195,8 +195,19 @@ class Defect(BaseModel):
 
 #: Error responses every /v1 route can give (documented in the OpenAPI document).
 V1_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": Problem, "description": "Missing or wrong API key (when one is configured)."},
-    404: {"model": Problem, "description": "An id (robot_id, selection, calibration) not stored."},
+    401: {
+        "model": Problem,
+        "description": "Missing, wrong or revoked API key (when keys are configured).",
+    },
+    403: {
+        "model": Problem,
+        "description": "The API key's scope does not allow the method (read: GET only).",
+    },
+    404: {
+        "model": Problem,
+        "description": "An id (robot_id, selection, calibration) not stored in the API key's"
+        " workspace.",
+    },
     413: {"model": Problem, "description": "Request body larger than OBSERVA_MAX_BODY_BYTES."},
     500: {"model": Defect, "description": "A defect of the service, logged with the request id."},
 }

@@ -1,0 +1,309 @@
+"""Access (app.access): API keys per workspace and scope, stored hashed; every stored result is
+invisible (404) to the keys of other workspaces, on every route of openapi.json that takes an id;
+OBSERVA_API_KEY stays an admin key of the default workspace; old store files are migrated."""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from app.access import KeyStore
+from app.db import NO_WORKSPACE, Store
+from core.measurement_io import format_measurements_csv
+from core.measurement_set import MeasurementSet
+from core.robot import load_example
+
+FK = {"robot_id": "seed", "q": [[0.0] * 6]}
+#: The path parameters of openapi.json naming stored results, by the kind of result.
+ID_PARAMETERS = {
+    "robot_id": "robots",
+    "selection_id": "selections",
+    "calibration_id": "calibrations",
+}
+
+
+def _keys(db_url: str, *specs: tuple[str, str]) -> list[str]:
+    """Tokens of new keys ``(workspace, scope)`` in the store at ``db_url``."""
+    store = Store.open(db_url)
+    try:
+        return [KeyStore(store).create(ws, scope)[1] for ws, scope in specs]
+    finally:
+        store.close()
+
+
+def _h(token: str) -> dict[str, str]:
+    return {"X-API-Key": token}
+
+
+def _example(doc: dict[str, Any], operation: dict[str, Any]) -> dict[str, Any]:
+    ref = operation["requestBody"]["content"]["application/json"]["schema"]["$ref"]
+    schema = doc["components"]["schemas"][ref.rsplit("/", 1)[1]]
+    assert schema.get("examples"), f"{ref} has no example to send"
+    return dict(schema["examples"][0])
+
+
+def _world(client: Any, token: str) -> dict[str, list[str]]:
+    """Results stored with ``token``: a robot, a selection, a calibration (and its robot)."""
+    doc = client.get("/openapi.json").json()
+    robot = {**load_example("seed").to_dict(), "id": "b-arm", "name": "workspace B's arm"}
+    r = client.post("/v1/robots", json=robot, headers=_h(token))
+    assert r.status_code == 200, r.text
+    body = {**_example(doc, doc["paths"]["/v1/selections"]["post"]), "robot_id": "b-arm"}
+    selection = client.post("/v1/selections", json=body, headers=_h(token))
+    assert selection.status_code == 200, selection.text
+    body = {**_example(doc, doc["paths"]["/v1/calibrations"]["post"]), "robot_id": "b-arm"}
+    calibration = client.post("/v1/calibrations", json=body, headers=_h(token))
+    assert calibration.status_code == 200, calibration.text
+    return {
+        "robots": ["b-arm", calibration.json()["robot_id"]],
+        "selections": [selection.json()["id"]],
+        "calibrations": [calibration.json()["id"]],
+    }
+
+
+def _calibration_csv(doc: dict[str, Any]) -> str:
+    measurements = _example(doc, doc["paths"]["/v1/calibrations"]["post"])["measurements"]
+    ms = MeasurementSet.from_lists(
+        [m["q"] for m in measurements],
+        [m["measure"] for m in measurements],
+        [m["value"] for m in measurements],
+    )
+    return format_measurements_csv(ms)
+
+
+def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(make_client, db_url) -> None:
+    a, b = _keys(db_url, ("cell-a", "write"), ("cell-b", "write"))
+    client = make_client()
+    world = _world(client, b)
+    doc = client.get("/openapi.json").json()
+    walked = 0
+    for path, item in doc["paths"].items():
+        if "get" not in item or "{" not in path:
+            continue
+        names = re.findall(r"{(\w+)}", path)
+        unknown = [n for n in names if n not in ID_PARAMETERS]
+        assert not unknown, f"{path}: add {unknown} to ID_PARAMETERS and to _world"
+        for value in world[ID_PARAMETERS[names[0]]]:
+            url = path.replace(f"{{{names[0]}}}", value)
+            assert client.get(url, headers=_h(b)).status_code == 200, url
+            theirs = client.get(url, headers=_h(a))
+            assert theirs.status_code == 404, (url, theirs.status_code)
+            assert value not in theirs.text.replace(repr(value), "")  # only the echoed id
+            walked += 1
+    assert walked >= 5  # 2 robots, a selection, a calibration, its report; routes added later
+    every_id = [i for ids in world.values() for i in ids]
+    for path, item in doc["paths"].items():
+        if "get" not in item or "{" in path or not path.startswith("/v1/"):
+            continue
+        own = client.get(path, headers=_h(b))
+        assert own.status_code == 200 and any(i in own.text for i in every_id), path
+        theirs = client.get(path, headers=_h(a))
+        assert theirs.status_code == 200, path
+        assert not any(i in theirs.text for i in every_id), path
+    # The built-in examples stay visible to every workspace.
+    assert client.get("/v1/robots/seed", headers=_h(a)).status_code == 200
+    assert "seed" in {r["id"] for r in client.get("/v1/robots", headers=_h(a)).json()}
+
+
+def test_posts_taking_robot_ids_of_another_workspace_are_404(make_client, db_url) -> None:
+    a, b = _keys(db_url, ("cell-a", "write"), ("cell-b", "write"))
+    client = make_client()
+    _world(client, b)
+    doc = client.get("/openapi.json").json()
+    walked = []
+    for path, item in doc["paths"].items():
+        operation = item.get("post")
+        if operation is None:
+            continue
+        content = operation.get("requestBody", {}).get("content", {})
+        if "multipart/form-data" in content:
+            ref = content["multipart/form-data"]["schema"]["$ref"]
+            fields = doc["components"]["schemas"][ref.rsplit("/", 1)[1]]["properties"]
+            assert set(fields) & {"robot_id"}, path
+            form = {"robot_id": "b-arm"}
+            files = {"file": ("jig.csv", _calibration_csv(doc), "text/csv")}
+            mine = client.post(path, data=form, files=files, headers=_h(b))
+            theirs = client.post(path, data=form, files=files, headers=_h(a))
+            assert (mine.status_code, theirs.status_code) == (200, 404), (path, theirs.text)
+            walked.append(path)
+            continue
+        ref = content["application/json"]["schema"]["$ref"]
+        properties = doc["components"]["schemas"][ref.rsplit("/", 1)[1]]["properties"]
+        for field in (p for p in properties if p.endswith("_id")):
+            assert field in ("robot_id", "nominal_robot_id"), f"{path}: {field} not walked"
+            body = _example(doc, operation)
+            body[field] = "b-arm"
+            body.pop("robot" if field == "robot_id" else "nominal", None)
+            mine = client.post(path, json=body, headers=_h(b))
+            assert mine.status_code == 200, (path, field, mine.text)
+            theirs = client.post(path, json=body, headers=_h(a))
+            assert theirs.status_code == 404, (path, field, theirs.text)
+            assert field in theirs.json()["detail"]
+            walked.append(f"{path} {field}")
+    assert len(walked) >= 8, walked  # fk, observability, candidates, selections, ...
+
+
+def test_a_calibrated_robot_of_another_workspace_is_404_in_compensation(
+    make_client, db_url
+) -> None:
+    a, b = _keys(db_url, ("cell-a", "admin"), ("cell-b", "write"))
+    client = make_client()
+    cal_robot = _world(client, b)["robots"][1]
+    body = {"robot_id": cal_robot, "q": [[0.0, -30.0, 20.0, 0.0, 40.0, 0.0]]}
+    assert client.post("/v1/compensation", json=body, headers=_h(b)).status_code == 200
+    assert client.post("/v1/compensation", json=body, headers=_h(a)).status_code == 404
+
+
+def test_scopes_read_write_admin(make_client, db_url) -> None:
+    read, write, admin = _keys(db_url, ("w", "read"), ("w", "write"), ("w", "admin"))
+    client = make_client()
+    robot = {**load_example("seed").to_dict(), "id": "mine"}
+    r = client.post("/v1/fk", json=FK, headers=_h(read))
+    assert r.status_code == 403 and "'read'" in r.json()["detail"]
+    assert client.post("/v1/robots", json=robot, headers=_h(read)).status_code == 403
+    assert client.get("/v1/robots/mine", headers=_h(read)).status_code == 404  # not stored
+    assert client.post("/v1/robots", json=robot, headers=_h(write)).status_code == 200
+    for token in (read, write, admin):
+        assert client.get("/v1/robots/mine", headers=_h(token)).status_code == 200
+        assert client.get("/v1/selections", headers=_h(token)).status_code == 200
+    assert client.post("/v1/fk", json=FK, headers=_h(admin)).status_code == 200
+
+
+def test_revoked_unknown_and_missing_keys_are_401(make_client, db_url) -> None:
+    (token,) = _keys(db_url, ("w", "write"))
+    client = make_client()
+    assert client.post("/v1/fk", json=FK, headers=_h(token)).status_code == 200
+    bearer = {"Authorization": f"Bearer {token}"}
+    assert client.get("/v1/robots/seed", headers=bearer).status_code == 200
+    store = Store.open(db_url)
+    key_id = KeyStore(store).list()[0]["id"]
+    assert KeyStore(store).revoke(key_id) and not KeyStore(store).revoke(key_id)
+    r = client.post("/v1/fk", json=FK, headers=_h(token))
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    # Revoking the last key does not reopen the service.
+    assert client.post("/v1/fk", json=FK).status_code == 401
+    forged = token[:-4] + ("AAAA" if not token.endswith("AAAA") else "BBBB")
+    (other,) = [KeyStore(store).create("w", "write")[1]]
+    store.close()
+    assert client.post("/v1/fk", json=FK, headers=_h(forged)).status_code == 401
+    assert client.post("/v1/fk", json=FK, headers=_h(other[:-1])).status_code == 401
+    assert client.post("/v1/fk", json=FK, headers=_h(other)).status_code == 200
+    assert client.get("/healthz").status_code == 200  # probes stay open
+    assert client.get("/readyz").status_code == 200
+
+
+def test_the_store_keeps_no_token(make_client, db_url, tmp_path: Path) -> None:
+    tokens = _keys(db_url, ("w", "read"), ("w", "admin"))
+    client = make_client()
+    assert client.get("/v1/robots", headers=_h(tokens[0])).status_code == 200
+    raw = b"".join(p.read_bytes() for p in tmp_path.glob("observa.db*"))
+    assert b"obs_" not in raw
+    for token in tokens:
+        secret = token[len("obs_") + 16 + 1 :]  # obs_<16 hex id>_<secret>
+        assert token.encode() not in raw and secret.encode() not in raw
+        assert secret[:12].encode() not in raw
+    store = Store.open(db_url)
+    listed = KeyStore(store).list()
+    store.close()
+    assert [k["scope"] for k in listed] == ["read", "admin"]
+    assert all("digest" not in k and "salt" not in k for k in listed)
+
+
+def test_observa_api_key_is_an_admin_key_of_the_default_workspace(make_client, db_url) -> None:
+    (other,) = _keys(db_url, ("cell-b", "write"))
+    client = make_client(api_key="env-secret")
+    env = _h("env-secret")
+    robot = {**load_example("seed").to_dict(), "id": "default-arm"}
+    assert client.post("/v1/robots", json=robot, headers=env).status_code == 200
+    assert client.get("/v1/robots/default-arm", headers=env).status_code == 200
+    assert client.get("/v1/robots/default-arm", headers=_h(other)).status_code == 404
+    b_world = _world(client, other)
+    assert client.get(f"/v1/selections/{b_world['selections'][0]}", headers=env).status_code == 404
+    assert client.post("/v1/fk", json=FK, headers={"X-API-Key": "wrong"}).status_code == 401
+    assert client.post("/v1/fk", json=FK).status_code == 401
+
+
+def test_an_open_service_is_the_default_workspace(make_client, db_url) -> None:
+    client = make_client()
+    robot = {**load_example("seed").to_dict(), "id": "open-arm"}
+    assert client.post("/v1/robots", json=robot).status_code == 200  # no key: open (today)
+    client_env = make_client(api_key="k")
+    assert client_env.get("/v1/robots/open-arm", headers=_h("k")).status_code == 200
+    (token,) = _keys(db_url, ("elsewhere", "admin"))
+    assert client.post("/v1/fk", json=FK).status_code == 401  # a key exists: closed
+    assert client.get("/v1/robots/open-arm", headers=_h(token)).status_code == 404
+
+
+def test_every_v1_operation_requires_a_key(make_client) -> None:
+    """Every /v1 operation of openapi.json runs the key check (whose principal get_store reads)."""
+    client = make_client(api_key="k")
+    doc = client.get("/openapi.json").json()
+    checked = 0
+    for path, item in doc["paths"].items():
+        if not path.startswith("/v1/"):
+            continue
+        for method in item:
+            url = re.sub(r"{\w+}", "x", path)
+            r = client.request(method.upper(), url, json={})
+            assert r.status_code == 401, (method, path, r.status_code)
+            checked += 1
+    assert checked >= 12
+
+
+def test_a_store_view_of_no_workspace_reads_and_writes_nothing(db_url) -> None:
+    store = Store.open(db_url)
+    store.put_result("selection", "s1", {}, {"id": "s1"})
+    blind = store.scoped(NO_WORKSPACE)
+    assert blind.get_result("selection", "s1") is None and blind.list_results("selection") == []
+    with pytest.raises(RuntimeError):
+        blind.put_result("selection", "s2", {}, {})
+    with pytest.raises(RuntimeError):
+        blind.put_robot(load_example("seed").to_dict(), "r2")
+    assert store.scoped("other").get_result("selection", "s1") is None
+    assert store.get_result("selection", "s1") == {"id": "s1"}
+    store.close()
+
+
+OLD_SCHEMA = """
+CREATE TABLE robots (id VARCHAR(64) PRIMARY KEY, name VARCHAR(200), body JSON,
+    source VARCHAR(32), created_at DATETIME);
+CREATE TABLE selections (id VARCHAR(64) PRIMARY KEY, request JSON, result JSON,
+    created_at DATETIME);
+CREATE TABLE calibrations (id VARCHAR(64) PRIMARY KEY, request JSON, result JSON,
+    created_at DATETIME);
+"""
+
+
+@pytest.mark.parametrize("reopen", [1, 2])
+def test_an_old_store_file_gets_workspace_columns(make_client, tmp_path: Path, reopen) -> None:
+    path = tmp_path / "old.db"
+    with sqlite3.connect(path) as db:
+        db.executescript(OLD_SCHEMA)
+        robot = json.dumps(load_example("seed").to_dict())
+        db.execute(
+            "INSERT INTO robots VALUES ('old-arm', 'seed', ?, 'user', '2025-01-01 00:00:00')",
+            (robot,),
+        )
+        db.execute("INSERT INTO selections VALUES ('old1', '{}', '{}', '2025-01-01 00:00:00')")
+    url = f"sqlite:///{path}"
+    for _ in range(reopen):  # a second start finds the columns and changes nothing
+        Store.open(url).close()
+    with sqlite3.connect(path) as db:
+        for table in ("robots", "selections", "calibrations"):
+            columns = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+            assert "workspace" in columns, table
+            indexes = {row[1] for row in db.execute(f"PRAGMA index_list({table})")}
+            assert f"ix_{table}_workspace" in indexes
+    (token,) = _keys(url, ("cell-b", "read"))
+    client = make_client(database_url=url, api_key="env")
+    assert client.get("/v1/robots/old-arm", headers=_h("env")).status_code == 200
+    assert client.get("/v1/robots/old-arm", headers=_h(token)).status_code == 404
+    listed = client.get("/v1/selections", headers=_h("env")).json()["items"]
+    assert [i["id"] for i in listed] == ["old1"]
+    assert client.get("/v1/selections", headers=_h(token)).json()["items"] == []
+    assert client.get("/v1/robots/seed", headers=_h(token)).status_code == 200
