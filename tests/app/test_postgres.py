@@ -74,3 +74,48 @@ def test_results_survive_a_restart_on_postgresql(make_client, postgres_url) -> N
     assert again.get(f"/v1/selections/{sel['id']}").json() == sel
     assert again.get(f"/v1/calibrations/{cal['id']}").json() == cal
     assert again.get("/v1/robots/pg-robot").json()["joints"] == robot["joints"]
+
+
+def test_an_old_store_gets_workspace_columns_on_postgresql(make_client, postgres_url) -> None:
+    """A database made before workspaces: the column is added at start, old rows are the
+    default workspace's, and keys of other workspaces do not see them."""
+    from sqlalchemy import create_engine, inspect, text
+
+    from app.access import KeyStore
+    from app.db import Store
+
+    admin = create_engine(postgres_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text("DROP DATABASE IF EXISTS observa_old"))
+        connection.execute(text("CREATE DATABASE observa_old"))
+    admin.dispose()
+    url = postgres_url.replace("/postgres?", "/observa_old?")
+    old = create_engine(url)
+    with old.begin() as connection:
+        for table in ("selections", "calibrations"):
+            connection.execute(
+                text(
+                    f"CREATE TABLE {table} (id VARCHAR(64) PRIMARY KEY, request JSON,"
+                    " result JSON, created_at TIMESTAMP WITH TIME ZONE)"
+                )
+            )
+        connection.execute(
+            text(
+                "CREATE TABLE robots (id VARCHAR(64) PRIMARY KEY, name VARCHAR(200), body JSON,"
+                " source VARCHAR(32), created_at TIMESTAMP WITH TIME ZONE)"
+            )
+        )
+        connection.execute(
+            text("INSERT INTO selections VALUES ('old1', '{}', '{}', now())"),
+        )
+    store = Store.open(url)
+    Store.open(url).close()  # a second start changes nothing
+    for table in ("robots", "selections", "calibrations"):
+        assert "workspace" in {c["name"] for c in inspect(old).get_columns(table)}, table
+    old.dispose()
+    token = KeyStore(store).create("cell-b", "read")[1]
+    store.close()
+    client = make_client(database_url=url, api_key="env")
+    listed = client.get("/v1/selections", headers={"X-API-Key": "env"}).json()["items"]
+    assert [i["id"] for i in listed] == ["old1"]
+    assert client.get("/v1/selections", headers={"X-API-Key": token}).json()["items"] == []
