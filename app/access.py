@@ -24,11 +24,13 @@ import hashlib
 import hmac
 import re
 import secrets
+import weakref
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
-from sqlalchemy import select, update
+from sqlalchemy import CursorResult, select, update
 
 from app.db import DEFAULT_WORKSPACE, ApiKeyRow, Store
 
@@ -161,10 +163,13 @@ class KeyStore:
     def revoke(self, key_id: str) -> bool:
         """Revoke a key (its token gets 401 from then on); False when no such key is active."""
         with self._sessions() as session:
-            done = session.execute(
-                update(ApiKeyRow)
-                .where(ApiKeyRow.id == key_id, ApiKeyRow.revoked_at.is_(None))
-                .values(revoked_at=datetime.now(UTC))
+            done = cast(
+                "CursorResult[Any]",
+                session.execute(
+                    update(ApiKeyRow)
+                    .where(ApiKeyRow.id == key_id, ApiKeyRow.revoked_at.is_(None))
+                    .values(revoked_at=datetime.now(UTC))
+                ),
             )
             session.commit()
             return bool(done.rowcount)
@@ -189,19 +194,56 @@ class KeyStore:
             return None
         if row.revoked_at is not None or row.scope not in SCOPES:
             return None
-        return Principal(row.workspace, row.scope, row.id)  # type: ignore[arg-type]
+        return Principal(row.workspace, row.scope, row.id)
 
 
-def authenticate(store: Store, env_key: str | None, token: str | None) -> Principal | None:
-    """Who ``token`` acts for: ``OBSERVA_API_KEY`` (``env_key``) → admin of the default
-    workspace; a stored active key → its workspace and scope; no token on an open service
-    (no ``env_key``, no key ever stored) → :data:`OPEN`; else None (401)."""
+def from_env_key(env_key: str | None, token: str | None) -> Principal | None:
+    """:data:`ENV_ADMIN` when ``token`` is ``OBSERVA_API_KEY`` (constant-time), else None; no
+    I/O, so the event loop can call it."""
+    if env_key is None or token is None:
+        return None
+    return ENV_ADMIN if hmac.compare_digest(token.encode(), env_key.encode()) else None
+
+
+def authenticate_stored(store: Store, env_key: str | None, token: str | None) -> Principal | None:
+    """Who ``token`` acts for when it is not ``OBSERVA_API_KEY``: a stored active key → its
+    workspace and scope; an open service (no ``env_key``, no key ever stored) → :data:`OPEN`
+    whatever the token; else None (401). Reads the store: call it off the event loop."""
     if token is not None:
-        if env_key is not None and hmac.compare_digest(token.encode(), env_key.encode()):
-            return ENV_ADMIN
         principal = KeyStore(store).verify(token)
         if principal is not None:
             return principal
-    if env_key is None and not KeyStore(store).any():
+    if env_key is None and not _keys_exist(store):
         return OPEN
     return None
+
+
+def authenticate(store: Store, env_key: str | None, token: str | None) -> Principal | None:
+    """Who ``token`` acts for (module doc): :func:`from_env_key`, else
+    :func:`authenticate_stored`."""
+    return from_env_key(env_key, token) or authenticate_stored(store, env_key, token)
+
+
+def token_of_headers(headers: Iterable[tuple[bytes, bytes]]) -> str | None:
+    """The key in raw ASGI ``headers``: ``X-API-Key``, else ``Authorization: Bearer``."""
+    bearer = None
+    for name, value in headers:
+        if name == b"x-api-key":
+            return value.decode("latin-1")
+        if name == b"authorization" and value[:7].lower() == b"bearer ":
+            bearer = value[7:].decode("latin-1").strip()
+    return bearer
+
+
+#: Engines of stores where a key has been created: keys are never deleted (only revoked), so
+#: once closed a store stays closed and the check needs no query any more.
+_CLOSED: weakref.WeakSet[Any] = weakref.WeakSet()
+
+
+def _keys_exist(store: Store) -> bool:
+    if store.engine in _CLOSED:
+        return True
+    if KeyStore(store).any():
+        _CLOSED.add(store.engine)
+        return True
+    return False

@@ -111,7 +111,7 @@ def add_workspace_columns(engine: Engine) -> list[str]:
     ``"default"``: every old row belongs to the default workspace) and its index; the names of
     the tables changed. ``create_all`` never alters an existing table, hence this step."""
     changed: list[str] = []
-    for table in (t.__table__ for t in WORKSPACE_TABLES):
+    for table in (Base.metadata.tables[t.__tablename__] for t in WORKSPACE_TABLES):
         columns = {c["name"] for c in inspect(engine).get_columns(table.name)}
         if "workspace" in columns:
             continue

@@ -9,7 +9,13 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, Security
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
-from app.access import PRINCIPAL_SCOPE_KEY, Principal, authenticate, needed_scope
+from app.access import (
+    PRINCIPAL_SCOPE_KEY,
+    Principal,
+    authenticate_stored,
+    from_env_key,
+    needed_scope,
+)
 from app.convert import robot_model
 from app.db import NO_WORKSPACE, Store
 from app.errors import NotFoundError
@@ -63,8 +69,10 @@ async def require_api_key(
     principal = request.scope.get(PRINCIPAL_SCOPE_KEY)  # set by in-process code only
     if not isinstance(principal, Principal):
         given = header_key if header_key is not None else (bearer.credentials if bearer else None)
-        store: Store = request.app.state.store
-        principal = await in_thread(authenticate, store, settings.api_key, given)
+        principal = from_env_key(settings.api_key, given)
+        if principal is None:
+            store: Store = request.app.state.store
+            principal = await in_thread(authenticate_stored, store, settings.api_key, given)
     if principal is None:
         raise HTTPException(
             401,

@@ -307,3 +307,23 @@ def test_an_old_store_file_gets_workspace_columns(make_client, tmp_path: Path, r
     assert [i["id"] for i in listed] == ["old1"]
     assert client.get("/v1/selections", headers=_h(token)).json()["items"] == []
     assert client.get("/v1/robots/seed", headers=_h(token)).status_code == 200
+
+
+def test_scope_order_and_header_parsing() -> None:
+    from app.access import Principal, digest, needed_scope, token_of_headers
+
+    read, write, admin = (Principal("w", s) for s in ("read", "write", "admin"))
+    assert [p.allows("read") for p in (read, write, admin)] == [True, True, True]
+    assert [p.allows("write") for p in (read, write, admin)] == [False, True, True]
+    assert [p.allows("admin") for p in (read, write, admin)] == [False, False, True]
+    assert [needed_scope(m) for m in ("GET", "post", "DELETE", "TRACE")] == [
+        "read",
+        "write",
+        "write",
+        "admin",
+    ]
+    assert token_of_headers([(b"authorization", b"Bearer  t1 "), (b"x-api-key", b"t2")]) == "t2"
+    assert token_of_headers([(b"authorization", b"bearer t1")]) == "t1"
+    assert token_of_headers([(b"authorization", b"Basic dXNlcg==")]) is None
+    salt_a, salt_b = b"a" * 16, b"b" * 16
+    assert digest(salt_a, "s") == digest(salt_a, "s") != digest(salt_b, "s")
