@@ -327,3 +327,37 @@ def test_scope_order_and_header_parsing() -> None:
     assert token_of_headers([(b"authorization", b"Basic dXNlcg==")]) is None
     salt_a, salt_b = b"a" * 16, b"b" * 16
     assert digest(salt_a, "s") == digest(salt_a, "s") != digest(salt_b, "s")
+
+
+def test_in_process_code_can_act_for_a_workspace(make_client, db_url) -> None:
+    """A job replaying a stored request sets the principal in the ASGI scope (no key needed)."""
+    import warnings
+
+    from app.access import PRINCIPAL_SCOPE_KEY, Principal
+    from app.main import create_app
+    from app.settings import Settings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+
+    app = create_app(Settings(database_url=db_url, engine_processes=False, api_key="k"))
+
+    class ActForCellJ:
+        def __init__(self, inner: Any) -> None:
+            self.inner = inner
+
+        async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+            if scope["type"] == "http":
+                scope[PRINCIPAL_SCOPE_KEY] = Principal("cell-j", "write", "job")
+            await self.inner(scope, receive, send)
+
+    app.add_middleware(ActForCellJ)
+    robot = {**load_example("seed").to_dict(), "id": "job-arm"}
+    with TestClient(app) as replayed:
+        assert replayed.post("/v1/robots", json=robot).status_code == 200
+    (j, other) = _keys(db_url, ("cell-j", "read"), ("cell-k", "read"))
+    client = make_client(api_key="k")
+    assert client.get("/v1/robots/job-arm", headers=_h(j)).status_code == 200
+    assert client.get("/v1/robots/job-arm", headers=_h(other)).status_code == 404
+    assert client.get("/v1/robots/job-arm", headers=_h("k")).status_code == 404
