@@ -154,11 +154,14 @@ class KeyStore:
             session.commit()
         return key_id, f"{TOKEN_PREFIX}{key_id}_{secret}"
 
-    def list(self) -> list[dict[str, Any]]:
-        """Every key (revoked ones too), oldest first; never a secret or a digest."""
+    def list(self, workspace: str | None = None) -> list[dict[str, Any]]:
+        """Every key (revoked ones too) or those of ``workspace``, oldest first; never a secret
+        or a digest."""
+        query = select(ApiKeyRow).order_by(ApiKeyRow.created_at, ApiKeyRow.id)
+        if workspace is not None:
+            query = query.where(ApiKeyRow.workspace == workspace)
         with self._sessions() as session:
-            rows = session.scalars(select(ApiKeyRow).order_by(ApiKeyRow.created_at, ApiKeyRow.id))
-            return [_key_out(r) for r in rows]
+            return [_key_out(r) for r in session.scalars(query)]
 
     def revoke(self, key_id: str) -> bool:
         """Revoke a key (its token gets 401 from then on); False when no such key is active."""

@@ -30,6 +30,7 @@ from app.routers import (
     fk,
     health,
     iso9283,
+    keys,
     observability,
     robots,
     selections,
@@ -95,6 +96,7 @@ _RESOURCES = (
     calibrations,
     compensation,
     iso9283,
+    keys,
 )
 
 

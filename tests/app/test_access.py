@@ -24,6 +24,7 @@ ID_PARAMETERS = {
     "robot_id": "robots",
     "selection_id": "selections",
     "calibration_id": "calibrations",
+    "key_id": "keys",
 }
 
 
@@ -77,9 +78,9 @@ def _calibration_csv(doc: dict[str, Any]) -> str:
 
 
 def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(make_client, db_url) -> None:
-    a, b = _keys(db_url, ("cell-a", "write"), ("cell-b", "write"))
+    a, b = _keys(db_url, ("cell-a", "admin"), ("cell-b", "admin"))
     client = make_client()
-    world = _world(client, b)
+    world = {**_world(client, b), "keys": [b[4:20]]}  # obs_<id>_<secret>
     doc = client.get("/openapi.json").json()
     walked = 0
     for path, item in doc["paths"].items():
@@ -361,3 +362,39 @@ def test_in_process_code_can_act_for_a_workspace(make_client, db_url) -> None:
     assert client.get("/v1/robots/job-arm", headers=_h(j)).status_code == 200
     assert client.get("/v1/robots/job-arm", headers=_h(other)).status_code == 404
     assert client.get("/v1/robots/job-arm", headers=_h("k")).status_code == 404
+
+
+def test_admin_keys_manage_the_keys_of_their_own_workspace(make_client, db_url) -> None:
+    admin_a, write_a, admin_b = _keys(
+        db_url, ("cell-a", "admin"), ("cell-a", "write"), ("cell-b", "admin")
+    )
+    client = make_client(api_key="env")
+    assert client.get("/v1/keys", headers=_h(write_a)).status_code == 403
+    listed = client.get("/v1/keys", headers=_h(admin_a)).json()
+    pairs = [(k["workspace"], k["scope"]) for k in listed]
+    assert pairs == [("cell-a", "admin"), ("cell-a", "write")]
+    assert all("token" not in k and "digest" not in k for k in listed)
+    made = client.post("/v1/keys", json={"scope": "read", "name": "viewer"}, headers=_h(admin_a))
+    assert made.status_code == 200 and made.json()["workspace"] == "cell-a"
+    token = made.json()["token"]
+    assert client.get("/v1/selections", headers=_h(token)).status_code == 200
+    assert client.post("/v1/fk", json=FK, headers=_h(token)).status_code == 403
+    other = {"scope": "admin", "workspace": "cell-b"}
+    assert client.post("/v1/keys", json=other, headers=_h(admin_a)).status_code == 403
+    b_id = admin_b[4:20]
+    assert client.delete(f"/v1/keys/{b_id}", headers=_h(admin_a)).status_code == 404
+    assert client.get("/v1/robots", headers=_h(admin_b)).status_code == 200  # untouched
+    revoked = client.delete(f"/v1/keys/{made.json()['id']}", headers=_h(admin_a))
+    assert revoked.status_code == 200 and revoked.json()["revoked_at"] is not None
+    assert client.get("/v1/selections", headers=_h(token)).status_code == 401
+    # The operator's key makes keys of any workspace.
+    made = client.post("/v1/keys", json=other, headers=_h("env"))
+    assert made.status_code == 200 and made.json()["workspace"] == "cell-b"
+    bad = client.post("/v1/keys", json={"scope": "root"}, headers=_h("env"))
+    assert bad.status_code == 422
+
+
+def test_an_open_service_makes_no_key_over_http(client) -> None:
+    r = client.post("/v1/keys", json={"scope": "admin"})
+    assert r.status_code == 403 and "observa keys create" in r.json()["detail"]
+    assert client.post("/v1/fk", json=FK).status_code == 200  # still open
