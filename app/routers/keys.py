@@ -19,7 +19,9 @@ from app.schemas.keys import ApiKey, CreatedKey, KeyCreate
 router = APIRouter(prefix="/v1/keys", tags=["keys"])
 
 KeyId = Annotated[str, Path(max_length=32, description="A key's id (from the list).")]
-_ADMIN_ONLY = {403: {"model": Problem, "description": "Not an admin key (or an open service)."}}
+_ADMIN_ONLY: dict[int | str, dict[str, Any]] = {
+    403: {"model": Problem, "description": "Not an admin key (or an open service)."}
+}
 
 
 def admin(request: Request) -> Principal:
