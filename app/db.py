@@ -295,6 +295,13 @@ class Store:
                 return None
             return dict(row.result)
 
+    def get_request(self, kind: str, result_id: str) -> dict[str, Any] | None:
+        """The stored request body of a selection or calibration, or None."""
+        table = _RESULT_TABLES[kind]
+        with self._session() as session:
+            row = session.get(table, result_id)
+            return None if row is None else dict(row.request)
+
     def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
         """``{"id", "created_at"}`` of this workspace's stored results, newest first."""
         table = _RESULT_TABLES[kind]
