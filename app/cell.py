@@ -149,9 +149,10 @@ def preview_png(model: RobotModel, request: dict[str, Any], result: dict[str, An
     where = {pose_id: k for k, pose_id in enumerate(ids)}
     order = (result.get("order") or {}).get("ids") or result.get("selected", [])
     rejected: dict[str, list[int]] = {}
-    for item in result.get("rejected", []):
+    rejected_items = result.get("rejected") or []  # null when no cell was given
+    for item in rejected_items:
         rejected.setdefault(item["reason"], []).append(where[item["id"]])
-    shown = set(order) | {item["id"] for item in result.get("rejected", [])}
+    shown = set(order) | {item["id"] for item in rejected_items}
     others = [k for k, pose_id in enumerate(ids) if pose_id not in shown]
     cell = CellFields.model_validate(
         {k: request[k] for k in ("instrument", "obstacles") if k in request}

@@ -286,21 +286,22 @@ class Store:
             session.add(row)
             session.commit()
 
+    def _own_row(self, kind: str, result_id: str) -> SelectionRow | CalibrationRow | None:
+        """The row of a selection or calibration of this workspace (None for another's): every
+        read of a stored result goes through here."""
+        with self._session() as session:
+            row = session.get(_RESULT_TABLES[kind], result_id)
+            return row if row is not None and row.workspace == self.workspace else None
+
     def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
         """The stored response body of a selection or calibration of this workspace, or None."""
-        table = _RESULT_TABLES[kind]
-        with self._session() as session:
-            row = session.get(table, result_id)
-            if row is None or row.workspace != self.workspace:
-                return None
-            return dict(row.result)
+        row = self._own_row(kind, result_id)
+        return None if row is None else dict(row.result)
 
     def get_request(self, kind: str, result_id: str) -> dict[str, Any] | None:
-        """The stored request body of a selection or calibration, or None."""
-        table = _RESULT_TABLES[kind]
-        with self._session() as session:
-            row = session.get(table, result_id)
-            return None if row is None else dict(row.request)
+        """The stored request body of a selection or calibration of this workspace, or None."""
+        row = self._own_row(kind, result_id)
+        return None if row is None else dict(row.request)
 
     def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
         """``{"id", "created_at"}`` of this workspace's stored results, newest first."""

@@ -398,3 +398,27 @@ def test_an_open_service_makes_no_key_over_http(client) -> None:
     r = client.post("/v1/keys", json={"scope": "admin"})
     assert r.status_code == 403 and "observa keys create" in r.json()["detail"]
     assert client.post("/v1/fk", json=FK).status_code == 200  # still open
+
+
+def test_every_store_getter_hides_other_workspaces(db_url) -> None:
+    """Each ``Store.get_*`` (those added later too) answers None for another workspace's id."""
+    import inspect
+
+    store = Store.open(db_url).scoped("cell-b")
+    store.put_robot(load_example("seed").to_dict(), "b-arm")
+    for kind in ("selection", "calibration"):
+        store.put_result(kind, f"b-{kind}", {"k": 1}, {"id": f"b-{kind}"})
+    getters = [n for n in dir(Store) if n.startswith("get_")]
+    assert {"get_robot", "get_result", "get_request"} <= set(getters)
+    for name in getters:
+        params = list(inspect.signature(getattr(Store, name)).parameters)[1:]
+        calls = (
+            [(kind, f"b-{kind}") for kind in ("selection", "calibration")]
+            if params[:1] == ["kind"]
+            else [("b-arm",)]
+        )
+        for args in calls:
+            assert getattr(store, name)(*args) is not None, (name, args)
+            assert getattr(store.scoped("cell-a"), name)(*args) is None, (name, args)
+            assert getattr(store.scoped(NO_WORKSPACE), name)(*args) is None, (name, args)
+    store.close()
