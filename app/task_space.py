@@ -25,7 +25,8 @@ async def calibration_poses(body: SelectionRequest, store: Any) -> list[tuple[li
         return []
     request = await in_thread(store.get_request, "calibration", body.calibration_id)
     if request is None:
-        raise NotFoundError(f"no stored calibration with id {body.calibration_id!r}")
+        given = body.calibration_id
+        raise NotFoundError(f"calibration_id: no stored calibration with id {given!r}")
     return [
         ([float(v) for v in m["q"]], str(m.get("measure", "position")))
         for m in request.get("measurements", [])

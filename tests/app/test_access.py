@@ -26,6 +26,8 @@ ID_PARAMETERS = {
     "calibration_id": "calibrations",
     "key_id": "keys",
 }
+#: The fields of POST bodies naming stored results, by the kind of result.
+B_IDS = {"robot_id": "robots", "nominal_robot_id": "robots", "calibration_id": "calibrations"}
 
 
 def _keys(db_url: str, *specs: tuple[str, str]) -> list[str]:
@@ -57,12 +59,17 @@ def _world(client: Any, token: str) -> dict[str, list[str]]:
     body = {**_example(doc, doc["paths"]["/v1/selections"]["post"]), "robot_id": "b-arm"}
     selection = client.post("/v1/selections", json=body, headers=_h(token))
     assert selection.status_code == 200, selection.text
+    work = {"q": [c["q"] for c in body["candidates"]]}
+    task = {**body, "criterion": "I", "work": work, "accuracy_map": True}
+    task["noise"] = {"position_mm": 0.02, "orientation_deg": 0.01}
+    task_selection = client.post("/v1/selections", json=task, headers=_h(token))
+    assert task_selection.status_code == 200, task_selection.text
     body = {**_example(doc, doc["paths"]["/v1/calibrations"]["post"]), "robot_id": "b-arm"}
     calibration = client.post("/v1/calibrations", json=body, headers=_h(token))
     assert calibration.status_code == 200, calibration.text
     return {
         "robots": ["b-arm", calibration.json()["robot_id"]],
-        "selections": [selection.json()["id"]],
+        "selections": [selection.json()["id"], task_selection.json()["id"]],
         "calibrations": [calibration.json()["id"]],
     }
 
@@ -89,14 +96,19 @@ def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(make_clien
         names = re.findall(r"{(\w+)}", path)
         unknown = [n for n in names if n not in ID_PARAMETERS]
         assert not unknown, f"{path}: add {unknown} to ID_PARAMETERS and to _world"
+        own = []
         for value in world[ID_PARAMETERS[names[0]]]:
             url = path.replace(f"{{{names[0]}}}", value)
-            assert client.get(url, headers=_h(b)).status_code == 200, url
+            mine = client.get(url, headers=_h(b))
+            own.append(mine.status_code)
             theirs = client.get(url, headers=_h(a))
             assert theirs.status_code == 404, (url, theirs.status_code)
             assert value not in theirs.text.replace(repr(value), "")  # only the echoed id
-            walked += 1
-    assert walked >= 5  # 2 robots, a selection, a calibration, its report; routes added later
+            walked += mine.status_code == 200
+        # Each route serves at least one of B's results to B (the accuracy map exists only
+        # for the criterion-I selection: 404 for the other, to B too).
+        assert 200 in own and set(own) <= {200, 404}, (path, own)
+    assert walked >= 10  # robots, URDF/DH exports, selections, plan, preview, map, report...
     every_id = [i for ids in world.values() for i in ids]
     for path, item in doc["paths"].items():
         if "get" not in item or "{" in path or not path.startswith("/v1/"):
@@ -114,7 +126,7 @@ def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(make_clien
 def test_posts_taking_robot_ids_of_another_workspace_are_404(make_client, db_url) -> None:
     a, b = _keys(db_url, ("cell-a", "write"), ("cell-b", "write"))
     client = make_client()
-    _world(client, b)
+    world = _world(client, b)
     doc = client.get("/openapi.json").json()
     walked = []
     for path, item in doc["paths"].items():
@@ -136,17 +148,17 @@ def test_posts_taking_robot_ids_of_another_workspace_are_404(make_client, db_url
         ref = content["application/json"]["schema"]["$ref"]
         properties = doc["components"]["schemas"][ref.rsplit("/", 1)[1]]["properties"]
         for field in (p for p in properties if p.endswith("_id")):
-            assert field in ("robot_id", "nominal_robot_id"), f"{path}: {field} not walked"
+            assert field in B_IDS, f"{path}: {field} not walked"
             body = _example(doc, operation)
-            body[field] = "b-arm"
-            body.pop("robot" if field == "robot_id" else "nominal", None)
+            body[field] = world[B_IDS[field]][0]
+            body.pop({"robot_id": "robot", "nominal_robot_id": "nominal"}.get(field, ""), None)
             mine = client.post(path, json=body, headers=_h(b))
             assert mine.status_code == 200, (path, field, mine.text)
             theirs = client.post(path, json=body, headers=_h(a))
             assert theirs.status_code == 404, (path, field, theirs.text)
             assert field in theirs.json()["detail"]
             walked.append(f"{path} {field}")
-    assert len(walked) >= 8, walked  # fk, observability, candidates, selections, ...
+    assert len(walked) >= 10, walked  # fk, observability, candidates, selections, ...
 
 
 def test_a_calibrated_robot_of_another_workspace_is_404_in_compensation(
