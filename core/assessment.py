@@ -68,7 +68,12 @@ def assess_calibration(
         # Under a robust loss the flagged outliers stay out of the cross-validation: the
         # figure is the error on good measurements, as the robust fit's is.
         keep = np.setdiff1d(np.arange(len(measurements)), np.asarray(result.outliers, int))
-        report = cross_validate(nominal, measurements.subset(keep), refit, folds=folds, seed=seed)
+        # A fit that flags (nearly) everything has no good measurements to cross-validate on:
+        # the verdict then stands on the fit alone.
+        if keep.size >= max(folds, 2) * (len(result.parameters) // max(folds - 1, 1) + 1):
+            report = cross_validate(
+                nominal, measurements.subset(keep), refit, folds=folds, seed=seed
+            )
     diagnosis = diagnose(
         nominal, measurements, noise, parameters, result.model, list(result.parameters)
     )

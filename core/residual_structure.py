@@ -94,7 +94,7 @@ def residual_structure(residuals: np.ndarray, q_deg: np.ndarray) -> ResidualStru
         mask = np.isfinite(residuals[:, a])
         if mask.sum() >= MIN_SAMPLES and np.std(residuals[mask, a]) > 0:
             usable.append((a, mask))
-    moving = [j for j in range(q.shape[1]) if np.ptp(q[:, j]) > 0]
+    moving = [j for j in range(q.shape[1]) if q.shape[0] and np.ptp(q[:, j]) > 0]
     tests = len(usable) * (1 + len(moving))
     if not tests:
         return ResidualStructure((), (), 0)

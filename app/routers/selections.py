@@ -17,7 +17,6 @@ from app.cell import (
     has_cell,
     order_kwargs,
     order_out,
-    plan_csv,
     preview_png,
     rejected_out,
 )
@@ -25,11 +24,14 @@ from app.convert import check_count, core_noise, parameter_names, pose_arrays
 from app.db import new_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
+from app.limits import checked_poses
 from app.runner import in_thread
+from app.schemas.cell import OrderOptions
 from app.schemas.common import RobotRef, StoredList
 from app.schemas.selections import SelectionRequest, SelectionResponse
 from app.task_space import calibration_poses, run_args, task_space_body
 from core.feasibility import check_poses
+from core.measurement_io import format_plan_csv
 from core.ordering import order_poses
 from core.robot import RobotModel
 from core.selection import DEFAULT_SEED, select_poses
@@ -68,6 +70,7 @@ async def create_selection(
         )
     model = await resolve_robot(body, store)
     ids, q, kinds = pose_arrays(model, body.candidates, "candidates")
+    unit_warnings = checked_poses(model, q, ids, "candidates", body.allow_outside_limits)
     required = required_indices(ids, body.required)
     if body.count is not None and len(required) > body.count:
         raise InputError(
@@ -150,25 +153,27 @@ async def create_selection(
             result, sub_ids, id=new_id(), created_at=created_at
         ).model_dump(mode="json")
         chosen = [int(keep[i]) for i in result.selected]
-    sequence = chosen
+    # Always answer the poses in measuring order (issue 10): the request's order options, or
+    # the defaults (no home pose, 90 deg/s per joint, 1 s solver limit) when none are given.
+    options = order_kwargs(body.order or OrderOptions())
+    options["time_limit_s"] = min(options["time_limit_s"], settings.max_time_limit_s)
+    moves_checked = cell is not None and bool(cell.obstacles or body.link_radii_mm is not None)
+    with at_field("order"):
+        order = await runner.run(
+            "ordering",
+            order_poses,
+            q[chosen],
+            model=model if moves_checked else None,
+            cell=cell if moves_checked else None,
+            **options,
+        )
     if body.order is not None:
-        options = order_kwargs(body.order)
-        options["time_limit_s"] = min(options["time_limit_s"], settings.max_time_limit_s)
-        moves_checked = cell is not None and bool(cell.obstacles or body.link_radii_mm is not None)
-        with at_field("order"):
-            order = await runner.run(
-                "ordering",
-                order_poses,
-                q[chosen],
-                model=model if moves_checked else None,
-                cell=cell if moves_checked else None,
-                **options,
-            )
         cell_out["order"] = order_out(order, [ids[i] for i in chosen])
-        sequence = [chosen[k] for k in order.order.tolist()]
+    sequence = [chosen[k] for k in order.order.tolist()]
     cell_out["poses"] = [
         {"id": ids[i], "q": q[i].tolist(), "measure": str(kinds[i])} for i in sequence
     ]
+    cell_out["warnings"] = [*unit_warnings, *base.get("warnings", [])]
     out = base | {"selected_index": chosen, "n_candidates": len(ids)}
     out = SelectionResponse.model_validate(out | cell_out).model_dump(mode="json")
     request = await in_thread(body.model_dump, mode="json", exclude_none=True)
@@ -258,4 +263,14 @@ async def get_plan(selection_id: ResultId, store: StoreDep) -> Response:
     result = await in_thread(store.get_result, "selection", selection_id)
     if result is None:
         raise NotFoundError(f"no stored selection with id {selection_id!r}")
-    return Response(content=plan_csv(result), media_type="text/csv")
+    poses = result.get("poses") or []
+    if not poses:
+        raise NotFoundError(f"selection {selection_id!r} was stored without its poses (older)")
+    text = format_plan_csv(
+        [p["id"] for p in poses], np.array([p["q"] for p in poses]), [p["measure"] for p in poses]
+    )
+    return Response(
+        text,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="plan-{selection_id}.csv"'},
+    )

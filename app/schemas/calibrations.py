@@ -22,8 +22,9 @@ from app.schemas.common import (
     Strict,
     with_example,
 )
+from app.schemas.limits import AllowOutsideLimits
 from app.schemas.observability import Dependency, ObservabilityResponse
-from core.estimation import CalibrationResult
+from core.estimation import DEFAULT_ROBUST, CalibrationResult
 from core.robot import RobotModel
 from core.validation import ValidationReport
 from core.verdict import Verdict as CoreVerdict
@@ -58,7 +59,7 @@ def _example() -> dict[str, Any]:
     return {
         "robot_id": "seed",
         "measurements": measurements,
-        "robust": "none",
+        "robust": "cauchy",
         "noise": {"position_mm": 0.02, "orientation_deg": 0.01},
     }
 
@@ -87,7 +88,10 @@ class CalibrationRequest(RobotRef):
     measurements: list[Measurement] = Field(min_length=1, description="The measurements.")
     parameters: Parameters
     robust: Robust = Field(
-        "none", description="Loss: 'none' (least squares), 'huber' or 'cauchy' (outliers)."
+        DEFAULT_ROBUST,
+        description="Loss: 'cauchy' (default: robust, f_scale 2.385 σ with σ the given noise or"
+        " the inliers' MAD; gross errors are flagged in 'outliers'), 'huber', or 'none' (plain"
+        " least squares).",
     )
     noise: Noise | None = Field(
         None, description="Measurement noise σ (mm, degrees): row weights and known σ."
@@ -120,6 +124,7 @@ class CalibrationRequest(RobotRef):
         False, description="Also drop parameters the criterion finds not worth estimating."
     )
     max_iterations: int = Field(100, ge=1, le=10_000, description="Residual evaluations per fit.")
+    allow_outside_limits: AllowOutsideLimits = False
     name: str | None = Field(
         None, max_length=200, description="Name of the calibrated model (default: nominal's)."
     )
@@ -148,6 +153,12 @@ class Residual(BaseModel):
         None, description="The same with the calibrated model, degrees ('pose')."
     )
     outlier: bool = Field(False, description="Flagged as an outlier by the robust loss.")
+    after_xyz_mm: list[float | None] | None = Field(
+        None,
+        description="Signed calibrated-model − measured residual along base x, y, z, mm (null"
+        " for an axis the measurement does not measure).",
+    )
+    line: int | None = Field(None, description="Its line in the uploaded CSV file (uploads).")
 
 
 class Check(BaseModel):
@@ -247,7 +258,10 @@ class CalibrationResponse(BaseModel):
     id: str = Field(description="Id of the stored calibration (GET /v1/calibrations/{id}).")
     created_at: str = Field(description="When it was stored (ISO 8601, UTC).")
     robot: Robot = Field(description="The calibrated model (same shape as the input robot).")
-    robot_id: str = Field(description="Id under which the calibrated model is stored.")
+    robot_id: str | None = Field(
+        description="Id under which the calibrated model is stored as a robot ('cal-<id>');"
+        " null when it did not converge or does not fit the measurements (see 'warnings')."
+    )
     nominal: Robot = Field(description="The nominal model that was calibrated.")
     nominal_robot_id: str | None = Field(description="Its id, when given by robot_id.")
     estimates: list[Estimate] = Field(description="Estimated parameters, in column order.")
@@ -306,7 +320,7 @@ class CalibrationResponse(BaseModel):
         id: str,
         created_at: str,
         robot: dict[str, Any],
-        robot_id: str,
+        robot_id: str | None,
         nominal: RobotModel,
         nominal_robot_id: str | None,
         ids: Sequence[str],
@@ -314,15 +328,20 @@ class CalibrationResponse(BaseModel):
         robust: str,
         analysis: ObservabilityResponse | None,
         notes: Sequence[str] = (),
+        residual_xyz_mm: Any = None,
+        lines: Sequence[int] | None = None,
     ) -> CalibrationResponse:
         """The response of a core :class:`core.estimation.CalibrationResult`: ``robot`` the
         calibrated model as stored under ``robot_id``, ``ids``/``kinds`` of the measurements in
         request order, ``analysis`` the observability of the measured set (or None), ``notes``
-        extra warnings. Non-finite numbers become null (app.responses)."""
+        extra warnings, ``residual_xyz_mm`` (N, 3) the signed residuals along x, y, z (NaN where
+        not measured), ``lines`` the file line of each measurement (uploads). Non-finite numbers
+        become null (app.responses)."""
         outliers = {int(i) for i in result.outliers}
         before, after = floats(result.residuals_before), floats(result.residuals_after)
         o_before = floats(result.orientation_before_deg)
         o_after = floats(result.orientation_after_deg)
+        xyz = None if residual_xyz_mm is None else floats(residual_xyz_mm)
         return cls(
             id=id,
             created_at=created_at,
@@ -354,6 +373,8 @@ class CalibrationResponse(BaseModel):
                     orientation_before_deg=o_before[i],
                     orientation_after_deg=o_after[i],
                     outlier=i in outliers,
+                    after_xyz_mm=None if xyz is None else xyz[i],
+                    line=None if lines is None else int(lines[i]),
                 )
                 for i in range(len(ids))
             ],

@@ -7,6 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from app.schemas.common import EXAMPLE_Q, Frame, Number, RobotRef, with_example
+from app.schemas.limits import AllowOutsideLimits
 
 
 def _example() -> dict[str, Any]:
@@ -22,6 +23,7 @@ class FKRequest(RobotRef):
         min_length=1,
         description="Joint readings, degrees (mm for prismatic joints): one list of n per pose.",
     )
+    allow_outside_limits: AllowOutsideLimits = False
 
 
 class FKResponse(BaseModel):

@@ -8,6 +8,7 @@ from pydantic import BaseModel, Field
 
 from app.responses import finite_or_none
 from app.schemas.common import EXAMPLE_Q, Indices, Noise, Parameters, Pose, RobotRef, with_example
+from app.schemas.limits import AllowOutsideLimits
 from core.identifiability import Dependency as CoreDependency
 from core.observability import PoseAssessment
 
@@ -32,6 +33,7 @@ class ObservabilityRequest(RobotRef):
     noise: Noise | None = Field(
         None, description="Measurement noise; whitens E and enables 'predicted_rms_mm'."
     )
+    allow_outside_limits: AllowOutsideLimits = False
 
 
 class Dependency(BaseModel):

@@ -19,6 +19,7 @@ from app.schemas.common import (
     RobotRef,
     with_example,
 )
+from app.schemas.limits import AllowOutsideLimits
 from app.schemas.task_space import AccuracyMapOut, RefinementOut, Work
 from core.vocabulary import Criterion, Method, Status
 
@@ -145,6 +146,8 @@ class SelectionRequest(RobotRef, CellFields):
             raise ValueError("criterion 'I' runs 'auto', 'greedy' or 'exchange'")
         return self
 
+    allow_outside_limits: AllowOutsideLimits = False
+
 
 class Bound(BaseModel):
     """Certificate: an upper bound on logdet over every selection of ``count`` candidates."""
@@ -192,6 +195,12 @@ class SelectionResponse(BaseModel):
     id: str = Field(description="Id of the stored selection (GET /v1/selections/{id}).")
     selected: list[str] = Field(description="Ids of the selected candidates, in selection order.")
     selected_index: list[int] = Field(description="Their positions in the 'candidates' list.")
+    poses: list[Pose] = Field(
+        default_factory=list,
+        description="The selected poses (id, q, measure) in measuring order: a short joint-space"
+        " path from home (all joints 0); GET /v1/selections/{id}/plan.csv is this as a CSV to"
+        " fill in.",
+    )
     indices: Indices = Field(description="Indices of the selected poses' identified columns.")
     bound: Bound | None = Field(description="Optimality certificate, when one was computed.")
     logdet: float | None = Field(description="ln det(EᵀE) of the selection (null when −∞).")
@@ -249,14 +258,23 @@ class SelectionResponse(BaseModel):
 
     @classmethod
     def from_result(
-        cls, result: SelectionResult, ids: list[str], *, id: str, created_at: str
+        cls,
+        result: SelectionResult,
+        ids: list[str],
+        *,
+        id: str,
+        created_at: str,
+        poses: list[Pose] | None = None,
+        notes: list[str] | None = None,
     ) -> SelectionResponse:
-        """The response of a core ``SelectionResult`` over the candidate ``ids``."""
+        """The response of a core ``SelectionResult`` over the candidate ``ids``; ``poses`` the
+        selected poses in measuring order, ``notes`` warnings of the service put first."""
         selected = [int(i) for i in result.selected]
         return cls(
             id=id,
             selected=[ids[i] for i in selected],
             selected_index=selected,
+            poses=poses or [],
             indices=Indices(**indices_out(result.indices)),
             bound=None if result.bound is None else Bound.from_core(result.bound),
             logdet=finite_or_none(result.logdet),
@@ -271,6 +289,6 @@ class SelectionResponse(BaseModel):
             elapsed_s=float(result.elapsed_s),
             count=len(selected),
             n_candidates=len(ids),
-            warnings=list(result.warnings),
+            warnings=[*(notes or []), *result.warnings],
             created_at=created_at,
         )

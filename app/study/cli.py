@@ -14,6 +14,7 @@ from app.study.experiment import run_study
 from app.study.outputs import write_outputs
 from core.errors import InputError
 from core.robot import RobotModel, example_names, load_example
+from core.selection import SelectionError
 
 #: ``--help``'s first line.
 DESCRIPTION = "The seed's study, reproduced: O1 against the error left after calibration."
@@ -163,11 +164,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"observa study: {exc}", file=sys.stderr)
         return 2
     name = args.robot if args.robot in example_names() else nominal.name
-    result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
+    try:
+        result = run_study(nominal, real, config, progress=not args.no_progress, robot_name=name)
+    except (InputError, SelectionError) as exc:  # bad input found by the engine (M too small)
+        print(f"observa study: {exc}", file=sys.stderr)
+        return 2
     paths = write_outputs(result, args.out)
     summary = result.summary()
     _print_summary(summary, paths, sys.stdout.write)
+    failed = failed_checks(summary)
+    if failed:
+        print(f"observa study: {len(failed)} check(s) failed: {'; '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def failed_checks(summary: dict[str, Any]) -> list[str]:
+    """``"M=<m>: <check>"`` for every check of the summary that did not pass."""
+    sizes = summary["sizes"]
+    return [f"M={e['M']}: {name}" for e in sizes for name, ok in e["checks"].items() if not ok]
 
 
 def _is_pair_file(spec: str) -> bool:
@@ -208,6 +223,10 @@ def _print_summary(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python3 -m app.study``."""
-    parser = argparse.ArgumentParser(prog="observa study", description=DESCRIPTION)
+    from app.cli import DefaultsHelpFormatter
+
+    parser = argparse.ArgumentParser(
+        prog="observa study", description=DESCRIPTION, formatter_class=DefaultsHelpFormatter
+    )
     add_arguments(parser)
     return run(parser.parse_args(argv))

@@ -43,6 +43,95 @@ def test_study_is_delegated(monkeypatch) -> None:
     assert got == {"subsets": 7}
 
 
+def _quick_study(tmp_path, *extra: str) -> list[str]:
+    return ["study", "--draws", "4", "--repeats", "1", "--estimator", "gauss-newton",
+            "--selection-method", "exchange", "--no-progress", "--out", str(tmp_path / "out"),
+            *extra]  # fmt: skip
+
+
+def test_study_input_errors_are_one_line_not_a_traceback(tmp_path, capsys) -> None:
+    assert cli.main(_quick_study(tmp_path, "--sizes", "10")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("observa study: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err and "27 identifiable parameters" in err
+
+
+def test_failed_study_checks_exit_nonzero_naming_them(tmp_path, capsys, monkeypatch) -> None:
+    import app.study.results
+
+    real_summary = app.study.results.study_summary
+
+    def one_check_fails(result):  # the real summary, with one check turned to a failure
+        summary = real_summary(result)
+        summary["sizes"][0]["checks"]["selected_o1_at_least_best_random"] = False
+        return summary
+
+    assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 0
+    monkeypatch.setattr(app.study.results, "study_summary", one_check_fails)
+    assert cli.main(_quick_study(tmp_path, "--sizes", "40")) == 1
+    err = capsys.readouterr().err
+    assert "1 check(s) failed: M=40: selected_o1_at_least_best_random" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "shown"),
+    [
+        (
+            ["study", "--help"],
+            [
+                "--draws DRAWS random subsets per M (default: 500)",
+                "jig reading, mm (default: 0.02)",
+                "subset sizes M (default: [60, 90, 120])",
+            ],
+        ),
+        (["serve", "--help"], ["(default 127.0.0.1)", "uvicorn's log level (default: info)"]),
+    ],
+)
+def test_help_shows_the_defaults(argv, shown, capsys) -> None:
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for default in shown:
+        assert default in text, (default, text)
+
+
+def test_simulate_fills_in_a_plan(tmp_path, capsys) -> None:
+    """The plan's rows come back with the 'real' robot's values (noise-free here: exactly its
+    TCP), the ids kept, gross errors where reported; bad input is one line, exit 2."""
+    import numpy as np
+
+    from core.kinematics import tcp_positions
+    from core.measurement_io import format_plan_csv, parse_measurement_table
+    from core.robot import RobotModel, load_example
+
+    q = np.random.default_rng(1).uniform(-90, 90, size=(12, 6))
+    kinds = ["x", "y", "z", "position"] * 3
+    ids = [f"p{i}" for i in range(12)]
+    plan = tmp_path / "plan.csv"
+    plan.write_text(format_plan_csv(ids, q, kinds))
+    out, real_out = tmp_path / "measured.csv", tmp_path / "real.json"
+    argv = ["simulate", "--plan", str(plan), "--out", str(out), "--real-out", str(real_out)]
+    assert cli.main([*argv, "--noise-mm", "1e-12", "--perturb-mm", "1", "--gross", "2"]) == 0
+    table = parse_measurement_table(out.read_text())
+    assert table.ids == tuple(ids) and list(table.kinds) == kinds
+    import json
+
+    real = RobotModel.from_dict(json.loads(real_out.read_text()))
+    assert real != load_example("seed") and "perturbed" in real.name
+    p = tcp_positions(real, q)
+    first = np.array([p[i, "xyz".index(k)] if k in "xyz" else p[i, 0] for i, k in enumerate(kinds)])
+    off = np.abs(table.values[:, 0] - first) > 1.0
+    assert off.sum() == 2  # the two gross errors (2 mm), everything else exact
+    np.testing.assert_allclose(table.values[~off, 0], first[~off], atol=1e-6)
+    err = capsys.readouterr().err
+    assert "12 measurements" in err and "gross errors at" in err
+    assert cli.main(["simulate", "--plan", str(tmp_path / "none.csv")]) == 2
+    assert cli.main(["simulate", "--plan", str(plan), "--gross", "13"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and all(line.startswith("observa simulate: ") for line in err)
+
+
 def test_urdf_prints_the_chain_as_robot_json(capsys) -> None:
     import json
     from pathlib import Path
