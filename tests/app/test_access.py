@@ -31,6 +31,7 @@ B_IDS = {
     "robot_id": "robots",
     "nominal_robot_id": "robots",
     "real_robot_id": "robots",
+    "selection_id": "selections",
     "calibration_id": "calibrations",
 }
 
