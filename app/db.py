@@ -3,10 +3,16 @@
 Rows here are persistence only; the API's pydantic schemas (:mod:`app.schemas`) and the engine's
 dataclasses (:mod:`core`) are separate. Each stored result is the JSON body the API returned,
 with the request that produced it. Every write commits before the call returns.
+
+Every stored row belongs to a workspace (column ``workspace``, default ``"default"``): a
+:class:`Store` reads and writes the rows of its :attr:`Store.workspace` only (the built-in
+example robots are visible to every workspace); :meth:`Store.scoped` gives the view of another
+workspace over the same connection pool (app.access: the workspace of the request's API key).
 """
 
 from __future__ import annotations
 
+import copy
 import uuid
 from datetime import UTC, datetime
 from pathlib import Path
@@ -19,16 +25,33 @@ from sqlalchemy import (
     String,
     create_engine,
     event,
+    inspect,
+    or_,
     select,
     text,
 )
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, OperationalError, ProgrammingError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+#: The workspace of rows stored before workspaces existed, of ``OBSERVA_API_KEY`` and of an
+#: open service (no key configured).
+DEFAULT_WORKSPACE = "default"
+#: The workspace of a store view that belongs to no workspace (app.deps gives it to routes that
+#: run without an API key check): it reads no stored result and cannot write one.
+NO_WORKSPACE = ""
+#: The ``source`` of the built-in example robots, visible to every workspace.
+EXAMPLE_SOURCE = "example"
 
 
 class Base(DeclarativeBase):
     """Declarative base of the store's tables."""
+
+
+def _workspace_column() -> Mapped[str]:
+    return mapped_column(
+        String(64), default=DEFAULT_WORKSPACE, server_default=DEFAULT_WORKSPACE, index=True
+    )
 
 
 class RobotRow(Base):
@@ -40,6 +63,7 @@ class RobotRow(Base):
     body: Mapped[dict[str, Any]] = mapped_column(JSON)
     source: Mapped[str] = mapped_column(String(32), default="user")
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
 
 
 class SelectionRow(Base):
@@ -50,6 +74,7 @@ class SelectionRow(Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
 
 
 class CalibrationRow(Base):
@@ -60,6 +85,22 @@ class CalibrationRow(Base):
     request: Mapped[dict[str, Any]] = mapped_column(JSON)
     result: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
+
+
+class ApiKeyRow(Base):
+    """An API key (app.access): a client's workspace and scope, and a keyed hash of its secret
+    (never the secret itself)."""
+
+    __tablename__ = "api_keys"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    workspace: Mapped[str] = mapped_column(String(64), index=True)
+    scope: Mapped[str] = mapped_column(String(16))
+    name: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    salt: Mapped[str] = mapped_column(String(64))
+    digest: Mapped[str] = mapped_column(String(128))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
 
 
 class JobRow(Base):
@@ -80,6 +121,10 @@ class JobRow(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # Who submitted it (app.access): the replay acts for this key; never its secret.
+    workspace: Mapped[str] = _workspace_column()
+    key_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    key_scope: Mapped[str] = mapped_column(String(16), default="admin", server_default="admin")
 
 
 class IdempotencyRow(Base):
@@ -92,6 +137,56 @@ class IdempotencyRow(Base):
     headers: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
     body: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    workspace: Mapped[str] = _workspace_column()
+
+
+_WORKSPACE_DDL = f"VARCHAR(64) NOT NULL DEFAULT '{DEFAULT_WORKSPACE}'"
+#: Columns added to tables after they were first created: ``(table, column, SQL type and the
+#: value of rows already there)``. Rows stored before workspaces belong to the default one;
+#: jobs queued before keys per client act as the service's own admin (they were replayed with
+#: ``OBSERVA_API_KEY``). ``create_all`` never alters an existing table, hence
+#: :func:`add_missing_columns`.
+ADDED_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("robots", "workspace", _WORKSPACE_DDL),
+    ("selections", "workspace", _WORKSPACE_DDL),
+    ("calibrations", "workspace", _WORKSPACE_DDL),
+    ("jobs", "workspace", _WORKSPACE_DDL),
+    ("jobs", "key_id", "VARCHAR(32)"),
+    ("jobs", "key_scope", "VARCHAR(16) NOT NULL DEFAULT 'admin'"),
+    ("idempotency_keys", "workspace", _WORKSPACE_DDL),
+)
+#: Statements run with a column's addition, for the rows already there: stored idempotency
+#: keys get the default workspace in front (app.idempotency.scoped_key), so a retry across the
+#: upgrade still gets its stored answer.
+_BACKFILL: dict[tuple[str, str], str] = {
+    ("idempotency_keys", "workspace"): (
+        f'UPDATE idempotency_keys SET "key" = \'{DEFAULT_WORKSPACE} \' || "key"'
+    ),
+}
+
+
+def add_missing_columns(engine: Engine) -> list[str]:
+    """Add the :data:`ADDED_COLUMNS` a database made by an older version lacks, with their
+    indexes and :data:`_BACKFILL`; the ``table.column`` names added."""
+    changed: list[str] = []
+    for name, column, ddl in ADDED_COLUMNS:
+        if column in {c["name"] for c in inspect(engine).get_columns(name)}:
+            continue
+        try:
+            with engine.begin() as connection:
+                connection.execute(text(f"ALTER TABLE {name} ADD COLUMN {column} {ddl}"))
+                if (name, column) in _BACKFILL:
+                    connection.execute(text(_BACKFILL[name, column]))
+        except (OperationalError, ProgrammingError):
+            # Another process starting on the same database added it first: fine if it is there.
+            if column not in {c["name"] for c in inspect(engine).get_columns(name)}:
+                raise
+            continue
+        changed.append(f"{name}.{column}")
+        for index in Base.metadata.tables[name].indexes:
+            if column in index.columns:
+                index.create(engine, checkfirst=True)
+    return changed
 
 
 class ConflictError(ValueError):
@@ -132,16 +227,26 @@ def make_engine(url: str) -> Engine:
 class Store:
     """Typed access to the tables; every method opens its own session and commits."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, workspace: str = DEFAULT_WORKSPACE) -> None:
         self.engine = engine
+        self.workspace = workspace
         self._sessions = sessionmaker(engine, expire_on_commit=False)
 
     @classmethod
     def open(cls, url: str) -> Store:
-        """Connect to ``url`` and create missing tables."""
+        """Connect to ``url``, create missing tables and add missing columns."""
         engine = make_engine(url)
         Base.metadata.create_all(engine)
+        add_missing_columns(engine)
         return cls(engine)
+
+    def scoped(self, workspace: str) -> Store:
+        """The same store (same connection pool) seen from ``workspace``."""
+        if workspace == self.workspace:
+            return self
+        view = copy.copy(self)
+        view.workspace = workspace
+        return view
 
     def close(self) -> None:
         """Release the connection pool."""
@@ -155,6 +260,12 @@ class Store:
     def _session(self) -> Session:
         return self._sessions()
 
+    def _writer(self) -> str:
+        """The workspace rows written now belong to (a view of no workspace writes nothing)."""
+        if self.workspace == NO_WORKSPACE:
+            raise RuntimeError("this store view belongs to no workspace: it cannot store results")
+        return self.workspace
+
     # ------------------------------------------------------------------ robots
     def put_robot(
         self, body: dict[str, Any], robot_id: str | None = None, source: str = "user"
@@ -167,6 +278,7 @@ class Store:
             body=body,
             source=source,
             created_at=_now(),
+            workspace=self._writer(),
         )
         with self._session() as session:
             session.add(row)
@@ -187,17 +299,25 @@ class Store:
         except ConflictError:  # another process stored it meanwhile: same outcome
             return
 
+    def _visible_robot(self) -> Any:
+        """The robots this workspace sees: its own and the built-in examples."""
+        return or_(RobotRow.workspace == self.workspace, RobotRow.source == EXAMPLE_SOURCE)
+
     def get_robot(self, robot_id: str) -> dict[str, Any] | None:
-        """``{"id", "source", "created_at", "robot"}`` or None."""
+        """``{"id", "source", "created_at", "robot"}``, or None (also when the robot belongs to
+        another workspace)."""
         with self._session() as session:
-            row = session.get(RobotRow, robot_id)
+            row = session.scalars(
+                select(RobotRow).where(RobotRow.id == robot_id, self._visible_robot())
+            ).first()
             return None if row is None else _robot_out(row)
 
     def list_robots(self, limit: int = 1000, offset: int = 0) -> list[dict[str, Any]]:
-        """Stored robots, oldest first."""
+        """The robots this workspace sees, oldest first."""
         with self._session() as session:
             rows = session.scalars(
                 select(RobotRow)
+                .where(self._visible_robot())
                 .order_by(RobotRow.created_at, RobotRow.id)
                 .offset(offset)
                 .limit(limit)
@@ -211,29 +331,40 @@ class Store:
         """Store a ``"selection"`` or ``"calibration"`` with its request; commits."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
-            session.add(table(id=result_id, request=request, result=result, created_at=_now()))
+            row = table(
+                id=result_id,
+                request=request,
+                result=result,
+                created_at=_now(),
+                workspace=self._writer(),
+            )
+            session.add(row)
             session.commit()
 
-    def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
-        """The stored response body of a selection or calibration, or None."""
-        table = _RESULT_TABLES[kind]
+    def _own_row(self, kind: str, result_id: str) -> SelectionRow | CalibrationRow | None:
+        """The row of a selection or calibration of this workspace (None for another's): every
+        read of a stored result goes through here."""
         with self._session() as session:
-            row = session.get(table, result_id)
-            return None if row is None else dict(row.result)
+            row = session.get(_RESULT_TABLES[kind], result_id)
+            return row if row is not None and row.workspace == self.workspace else None
+
+    def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
+        """The stored response body of a selection or calibration of this workspace, or None."""
+        row = self._own_row(kind, result_id)
+        return None if row is None else dict(row.result)
 
     def get_request(self, kind: str, result_id: str) -> dict[str, Any] | None:
-        """The stored request body of a selection or calibration, or None."""
-        table = _RESULT_TABLES[kind]
-        with self._session() as session:
-            row = session.get(table, result_id)
-            return None if row is None else dict(row.request)
+        """The stored request body of a selection or calibration of this workspace, or None."""
+        row = self._own_row(kind, result_id)
+        return None if row is None else dict(row.request)
 
     def list_results(self, kind: str, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
-        """``{"id", "created_at"}`` of stored results, newest first."""
+        """``{"id", "created_at"}`` of this workspace's stored results, newest first."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             rows = session.execute(
                 select(table.id, table.created_at)
+                .where(table.workspace == self.workspace)
                 .order_by(table.created_at.desc(), table.id)
                 .offset(offset)
                 .limit(limit)
