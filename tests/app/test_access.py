@@ -7,6 +7,9 @@ from __future__ import annotations
 import json
 import re
 import sqlite3
+import time
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +17,8 @@ import pytest
 
 from app.access import KeyStore
 from app.db import NO_WORKSPACE, Store
+from app.main import create_app
+from app.settings import Settings
 from core.measurement_io import format_measurements_csv
 from core.measurement_set import MeasurementSet
 from core.robot import load_example
@@ -25,6 +30,14 @@ ID_PARAMETERS = {
     "selection_id": "selections",
     "calibration_id": "calibrations",
     "key_id": "keys",
+    "job_id": "jobs",
+}
+#: The fields a POST body gives instead of an id field (at most one of them is allowed).
+INLINE_ALTERNATIVES = {
+    "robot_id": ["robot"],
+    "nominal_robot_id": ["nominal"],
+    "real_robot_id": ["real", "perturbation"],
+    "selection_id": ["poses"],
 }
 #: The fields of POST bodies naming stored results, by the kind of result.
 B_IDS = {
@@ -90,41 +103,118 @@ def _calibration_csv(doc: dict[str, Any]) -> str:
     return format_measurements_csv(ms)
 
 
-def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(make_client, db_url) -> None:
-    a, b = _keys(db_url, ("cell-a", "admin"), ("cell-b", "admin"))
-    client = make_client()
-    world = {**_world(client, b), "keys": [b[4:20]]}  # obs_<id>_<secret>
-    doc = client.get("/openapi.json").json()
-    walked = 0
-    for path, item in doc["paths"].items():
-        if "get" not in item or "{" not in path:
-            continue
-        names = re.findall(r"{(\w+)}", path)
-        unknown = [n for n in names if n not in ID_PARAMETERS]
-        assert not unknown, f"{path}: add {unknown} to ID_PARAMETERS and to _world"
-        own = []
-        for value in world[ID_PARAMETERS[names[0]]]:
-            url = path.replace(f"{{{names[0]}}}", value)
+@pytest.fixture(scope="module")
+def worlds(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+    """One service shared by the isolation walks: admin keys ``a`` and ``b`` of workspaces
+    cell-a and cell-b, and ``world``, what B stored (robots, selections, a calibration, a job,
+    B's key id)."""
+    url = f"sqlite:///{tmp_path_factory.mktemp('worlds') / 'observa.db'}"
+    a, b = _keys(url, ("cell-a", "admin"), ("cell-b", "admin"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+    with TestClient(create_app(Settings(database_url=url, engine_processes=False))) as client:
+        world = _world(client, b)
+        doc = client.get("/openapi.json").json()
+        body = {**_example(doc, doc["paths"]["/v1/selections"]["post"]), "robot_id": "b-arm"}
+        headers = {**_h(b), "Prefer": "respond-async"}
+        queued = client.post("/v1/selections", json=body, headers=headers)
+        assert queued.status_code == 202, queued.text
+        job = _wait_job(client, queued.json()["id"], b)
+        assert job["status"] == "done", job
+        world["jobs"] = [job["id"]]
+        world["selections"].append(job["result"]["id"])
+        world["keys"] = [_key_id(b)]
+        yield {"client": client, "a": a, "b": b, "world": world, "url": url}
+
+
+def _key_id(token: str) -> str:
+    return token[len("obs_") : len("obs_") + 16]  # obs_<16 hex id>_<secret>
+
+
+def _wait_job(client: Any, job_id: str, token: str, timeout_s: float = 60.0) -> dict[str, Any]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}", headers=_h(token)).json()
+        if job["status"] in {"done", "failed", "cancelled"}:
+            return job
+        time.sleep(0.05)
+    raise AssertionError(f"job {job_id} still {job['status']}")
+
+
+#: The committed OpenAPI document (drift-tested against the app by test_openapi).
+DOC = json.loads((Path(__file__).resolve().parents[2] / "openapi.json").read_text())
+#: Every route of the API that reads one stored thing by its id, and the kinds it reads.
+ID_ROUTES = [
+    (method, path)
+    for path, item in DOC["paths"].items()
+    for method in ("get", "delete")
+    if method in item and "{" in path
+]
+#: Every listing under /v1 (no id in the path).
+LIST_ROUTES = [p for p, item in DOC["paths"].items() if "get" in item and p.startswith("/v1/")]
+LIST_ROUTES = [p for p in LIST_ROUTES if "{" not in p]
+
+
+def test_the_walks_cover_every_kind_of_stored_result() -> None:
+    paths = {path for _, path in ID_ROUTES}
+    for wanted in (
+        "/v1/robots/{robot_id}/urdf",
+        "/v1/robots/{robot_id}/dh.csv",
+        "/v1/selections/{selection_id}/plan.csv",
+        "/v1/selections/{selection_id}/preview.png",
+        "/v1/selections/{selection_id}/accuracy.png",
+        "/v1/calibrations/{calibration_id}/report",
+        "/v1/jobs/{job_id}",
+        "/v1/keys/{key_id}",
+    ):
+        assert wanted in paths, wanted
+    assert ("delete", "/v1/jobs/{job_id}") in ID_ROUTES and len(ID_ROUTES) >= 12
+    assert {"/v1/robots", "/v1/selections", "/v1/calibrations", "/v1/keys"} <= set(LIST_ROUTES)
+
+
+@pytest.mark.parametrize(("method", "path"), ID_ROUTES, ids=[f"{m} {p}" for m, p in ID_ROUTES])
+def test_a_key_of_workspace_a_gets_404_on_every_result_of_workspace_b(
+    worlds: dict[str, Any], method: str, path: str
+) -> None:
+    client, a, b, world = worlds["client"], worlds["a"], worlds["b"], worlds["world"]
+    names = re.findall(r"{(\w+)}", path)
+    unknown = [n for n in names if n not in ID_PARAMETERS]
+    assert not unknown, f"{path}: add {unknown} to ID_PARAMETERS and to worlds"
+    own = []
+    for value in world[ID_PARAMETERS[names[0]]]:
+        url = path.replace(f"{{{names[0]}}}", value)
+        theirs = client.request(method.upper(), url, headers=_h(a))
+        assert theirs.status_code == 404, (url, theirs.status_code)
+        assert value not in theirs.text.replace(repr(value), "")  # only the echoed id
+        if method == "delete":  # B's job or key is left as it was, and B reads it
+            kind = ID_PARAMETERS[names[0]]
+            check = f"/v1/jobs/{value}" if kind == "jobs" else "/v1/keys"
+            mine = client.get(check, headers=_h(b))
+            assert mine.status_code == 200 and value in mine.text
+            assert '"revoked_at":null' in mine.text.replace(" ", "") or kind == "jobs"
+            assert kind != "jobs" or mine.json()["status"] == "done"
+        else:
             mine = client.get(url, headers=_h(b))
-            own.append(mine.status_code)
-            theirs = client.get(url, headers=_h(a))
-            assert theirs.status_code == 404, (url, theirs.status_code)
-            assert value not in theirs.text.replace(repr(value), "")  # only the echoed id
-            walked += mine.status_code == 200
-        # Each route serves at least one of B's results to B (the accuracy map exists only
-        # for the criterion-I selection: 404 for the other, to B too).
-        assert 200 in own and set(own) <= {200, 404}, (path, own)
-    assert walked >= 10  # robots, URDF/DH exports, selections, plan, preview, map, report...
+        own.append(mine.status_code)
+    # Each route serves at least one of B's results to B (the accuracy map exists only for the
+    # criterion-I selection: 404 for the others, to B too).
+    assert 200 in own and set(own) <= {200, 404}, (path, own)
+
+
+@pytest.mark.parametrize("path", LIST_ROUTES)
+def test_lists_show_only_the_workspaces_own_results(worlds: dict[str, Any], path: str) -> None:
+    client, a, b, world = worlds["client"], worlds["a"], worlds["b"], worlds["world"]
     every_id = [i for ids in world.values() for i in ids]
-    for path, item in doc["paths"].items():
-        if "get" not in item or "{" in path or not path.startswith("/v1/"):
-            continue
-        own = client.get(path, headers=_h(b))
-        assert own.status_code == 200 and any(i in own.text for i in every_id), path
-        theirs = client.get(path, headers=_h(a))
-        assert theirs.status_code == 200, path
-        assert not any(i in theirs.text for i in every_id), path
-    # The built-in examples stay visible to every workspace.
+    own = client.get(path, headers=_h(b))
+    assert own.status_code == 200 and any(i in own.text for i in every_id), path
+    theirs = client.get(path, headers=_h(a))
+    assert theirs.status_code == 200, path
+    assert not any(i in theirs.text for i in every_id), path
+
+
+def test_the_examples_stay_visible_to_every_workspace(worlds: dict[str, Any]) -> None:
+    client, a = worlds["client"], worlds["a"]
     assert client.get("/v1/robots/seed", headers=_h(a)).status_code == 200
     assert "seed" in {r["id"] for r in client.get("/v1/robots", headers=_h(a)).json()}
 
@@ -157,8 +247,7 @@ def test_posts_taking_robot_ids_of_another_workspace_are_404(make_client, db_url
             assert field in B_IDS, f"{path}: {field} not walked"
             body = _example(doc, operation)
             body[field] = world[B_IDS[field]][0]
-            inline = {"robot_id": ["robot"], "nominal_robot_id": ["nominal"]}
-            for alternative in inline.get(field, ["real", "perturbation"]):
+            for alternative in INLINE_ALTERNATIVES.get(field, []):
                 body.pop(alternative, None)
             mine = client.post(path, json=body, headers=_h(b))
             assert mine.status_code == 200, (path, field, mine.text)
@@ -223,7 +312,7 @@ def test_the_store_keeps_no_token(make_client, db_url, tmp_path: Path) -> None:
     client = make_client()
     assert client.get("/v1/robots", headers=_h(tokens[0])).status_code == 200
     raw = b"".join(p.read_bytes() for p in tmp_path.glob("observa.db*"))
-    assert b"obs_" not in raw
+    assert re.search(rb"obs_[0-9a-f]{16}_", raw) is None  # no token ("jobs_" is a table's)
     for token in tokens:
         secret = token[len("obs_") + 16 + 1 :]  # obs_<16 hex id>_<secret>
         assert token.encode() not in raw and secret.encode() not in raw
@@ -268,9 +357,12 @@ def test_every_v1_operation_requires_a_key(make_client) -> None:
     for path, item in doc["paths"].items():
         if not path.startswith("/v1/"):
             continue
-        for method in item:
+        for method, operation in item.items():
             url = re.sub(r"{\w+}", "x", path)
-            r = client.request(method.upper(), url, json={})
+            if "multipart/form-data" in operation.get("requestBody", {}).get("content", {}):
+                r = client.request(method.upper(), url, files={"file": ("x.csv", b"q1\n")})
+            else:
+                r = client.request(method.upper(), url, json={})
             assert r.status_code == 401, (method, path, r.status_code)
             checked += 1
     assert checked >= 12
