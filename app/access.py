@@ -235,16 +235,15 @@ def authenticate(store: Store, env_key: str | None, token: str | None) -> Princi
     return from_env_key(env_key, token) or authenticate_stored(store, env_key, token)
 
 
-def reverify(store: Store, env_key: str | None, principal: Principal) -> Principal | None:
-    """``principal`` (recorded when a job was submitted) if its key would still be let in now,
-    else None: a stored key still active (its row's workspace and scope), ``OBSERVA_API_KEY``
-    while one is configured, an open service's principal while the service is still open. So
-    a job whose key was revoked before it ran is refused (401) instead of acting for a client
-    no longer trusted. Reads the store: call it off the event loop."""
-    if principal.key_id is None:
-        return OPEN if env_key is None and not _keys_exist(store) else None
-    if principal.key_id == ENV_ADMIN.key_id:
-        return ENV_ADMIN if env_key is not None else None
+def reverify(store: Store, principal: Principal) -> Principal | None:
+    """``principal`` (recorded when a job was submitted) if it may still act now, else None: a
+    stored key while it is not revoked (its row's workspace and scope), so a job whose key was
+    revoked before it ran is refused (401) instead of acting for a client no longer trusted.
+    ``OBSERVA_API_KEY`` and an open service's principal (also every job queued before keys per
+    client existed) act as recorded: the admin of the default workspace, the service's own.
+    Reads the store: call it off the event loop."""
+    if principal.key_id is None or principal.key_id == ENV_ADMIN.key_id:
+        return principal
     return KeyStore(store).active(principal.key_id)
 
 

@@ -108,7 +108,7 @@ async def require_api_key(
         submitter = request.scope.get(PRINCIPAL_SCOPE_KEY)
         store: Store = request.app.state.store
         principal = (
-            await in_thread(reverify, store, settings.api_key, submitter)
+            await in_thread(reverify, store, submitter)
             if isinstance(submitter, Principal)
             else None
         )
