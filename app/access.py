@@ -188,7 +188,7 @@ class KeyStore:
             row = session.get(ApiKeyRow, key_id)
         if row is None or row.revoked_at is not None or row.scope not in SCOPES:
             return None
-        return Principal(row.workspace, cast("KeyScope", row.scope), row.id)
+        return Principal(row.workspace, row.scope, row.id)
 
     def verify(self, token: str) -> Principal | None:
         """The principal of an active key's ``token``, or None (unknown, wrong or revoked)."""

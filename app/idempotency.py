@@ -54,7 +54,7 @@ class IdempotencyMiddleware:
         if scope["type"] == "http" and scope.get("method") == "POST" and JOB_SCOPE_KEY not in scope:
             key = next((v for k, v in scope.get("headers", ()) if k == HEADER), None)
         principal = None if key is None or settings is None else await authorized(scope)
-        if principal is None:  # no key, or a 401 or 403 from the application
+        if key is None or principal is None:  # no key, or a 401 or 403 from the application
             await self.app(scope, receive, send)
             return
         text = key.decode("latin-1")

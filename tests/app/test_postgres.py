@@ -76,8 +76,20 @@ def test_results_survive_a_restart_on_postgresql(make_client, postgres_url) -> N
     assert again.get("/v1/robots/pg-robot").json()["joints"] == robot["joints"]
 
 
+#: The jobs and idempotency tables as the first jobs version made them on PostgreSQL.
+OLD_JOBS = """CREATE TABLE jobs (id VARCHAR(64) NOT NULL PRIMARY KEY,
+    operation VARCHAR(200) NOT NULL, request JSON NOT NULL, status VARCHAR(16) NOT NULL,
+    progress JSON NOT NULL, result JSON, result_url VARCHAR(300), error JSON,
+    idempotency_key VARCHAR(200), created_at TIMESTAMP WITH TIME ZONE NOT NULL,
+    started_at TIMESTAMP WITH TIME ZONE, finished_at TIMESTAMP WITH TIME ZONE)"""
+OLD_IDEMPOTENCY_KEYS = """CREATE TABLE idempotency_keys (key VARCHAR(300) NOT NULL PRIMARY KEY,
+    fingerprint VARCHAR(64) NOT NULL, status_code INTEGER, headers JSON, body BYTEA,
+    created_at TIMESTAMP WITH TIME ZONE NOT NULL)"""
+
+
 def test_an_old_store_gets_workspace_columns_on_postgresql(make_client, postgres_url) -> None:
-    """A database made before workspaces: the column is added at start, old rows are the
+    """A database made before workspaces: the columns are added at start (jobs and idempotency
+    keys too, old keys moved to the default workspace), old rows are the
     default workspace's, and keys of other workspaces do not see them."""
     from sqlalchemy import create_engine, inspect, text
 
@@ -108,10 +120,19 @@ def test_an_old_store_gets_workspace_columns_on_postgresql(make_client, postgres
         connection.execute(
             text("INSERT INTO selections VALUES ('old1', '{}', '{}', now())"),
         )
+        connection.execute(text(OLD_JOBS))
+        connection.execute(text(OLD_IDEMPOTENCY_KEYS))
+        connection.execute(
+            text("INSERT INTO idempotency_keys VALUES ('/v1/fk k1', 'f', 200, '[]', '', now())")
+        )
     store = Store.open(url)
     Store.open(url).close()  # a second start changes nothing
-    for table in ("robots", "selections", "calibrations"):
+    for table in ("robots", "selections", "calibrations", "jobs", "idempotency_keys"):
         assert "workspace" in {c["name"] for c in inspect(old).get_columns(table)}, table
+    assert {"key_id", "key_scope"} <= {c["name"] for c in inspect(old).get_columns("jobs")}
+    with old.connect() as connection:
+        keys = connection.execute(text("SELECT key, workspace FROM idempotency_keys")).all()
+    assert [tuple(k) for k in keys] == [("default /v1/fk k1", "default")]
     old.dispose()
     token = KeyStore(store).create("cell-b", "read")[1]
     store.close()
