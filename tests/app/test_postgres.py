@@ -89,8 +89,8 @@ OLD_IDEMPOTENCY_KEYS = """CREATE TABLE idempotency_keys (key VARCHAR(300) NOT NU
 
 def test_an_old_store_gets_workspace_columns_on_postgresql(make_client, postgres_url) -> None:
     """A database made before workspaces: the columns are added at start (jobs and idempotency
-    keys too, old keys moved to the default workspace), old rows are the
-    default workspace's, and keys of other workspaces do not see them."""
+    keys too, old keys moved to the default workspace), old rows are the default workspace's,
+    and keys of other workspaces do not see them."""
     from sqlalchemy import create_engine, inspect, text
 
     from app.access import KeyStore
