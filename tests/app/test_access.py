@@ -5,8 +5,12 @@ OBSERVA_API_KEY stays an admin key of the default workspace; old store files are
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
 import sqlite3
+import subprocess
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -534,3 +538,49 @@ def test_every_store_getter_hides_other_workspaces(db_url) -> None:
             assert getattr(store.scoped("cell-a"), name)(*args) is None, (name, args)
             assert getattr(store.scoped(NO_WORKSPACE), name)(*args) is None, (name, args)
     store.close()
+
+
+ACCESS_HEADING = "### Access: API keys, scopes and workspaces"
+
+
+@pytest.mark.skipif(shutil.which("curl") is None, reason="the README block uses curl")
+def test_the_readme_access_block_runs_as_written(tmp_path: Path) -> None:
+    """The bash block under README.md's Access heading, verbatim, against a served app on the
+    store that ``observa keys`` (this checkout's command line) writes to."""
+    from tests.app.browser import REPO, served_app
+
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    match = re.search(re.escape(ACCESS_HEADING) + r".*?```bash\n(.*?)```", text, re.S)
+    assert match, f"README.md has no bash block under {ACCESS_HEADING!r}"
+    shim = tmp_path / "bin"
+    shim.mkdir()
+    (shim / "observa").write_text(f'#!/bin/sh\nexec "{sys.executable}" -m app.cli "$@"\n')
+    (shim / "observa").chmod(0o755)
+    with served_app(tmp_path) as base:
+        env = {
+            **os.environ,
+            "OBSERVA_URL": base,
+            "OBSERVA_DATABASE_URL": f"sqlite:///{tmp_path / 'observa.db'}",  # served_app's
+            "PATH": f"{shim}{os.pathsep}{os.environ['PATH']}",
+            "PYTHONPATH": str(REPO),
+        }
+        env.pop("OBSERVA_API_KEY", None)
+        run = subprocess.run(
+            ["bash", "-euo", "pipefail", "-c", match.group(1)],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    lines = run.stdout.strip().splitlines()
+    assert lines[-4:] == ["200", "403", "404", "401"], run.stdout
+    listed = [line.split("\t") for line in lines[:-4]]
+    assert listed[0][:3] == ["id", "workspace", "scope"]
+    assert [row[1:4] for row in listed[1:]] == [
+        ["cell-3", "write", "cell 3 PLC"],
+        ["cell-3", "read", "cell 3 dashboard"],
+        ["cell-4", "admin", "-"],
+    ]
+    assert "obs_" not in "\n".join(lines) and "revoked" in run.stderr
