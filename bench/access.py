@@ -8,7 +8,9 @@ Prints, on a fresh SQLite store in a temporary directory:
   secret, ms: the per-request CPU a password hash would add (and hand to a client sending
   wrong keys);
 * ``authenticate_stored`` for a valid stored key, a wrong key, and an open store (one SELECT
-  each), µs, median and p95.
+  each), µs, median and p95;
+* ``reverify``: the check a job's replay makes that its submitting key is still active (one
+  SELECT by id, no hash), µs.
 
 Usage::
 
@@ -28,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.access import KeyStore, authenticate_stored, digest  # noqa: E402
+from app.access import KeyStore, authenticate_stored, digest, reverify  # noqa: E402
 from app.db import Store  # noqa: E402
 
 SCRYPT = {"n": 2**14, "r": 8, "p": 1}
@@ -99,6 +101,14 @@ def main() -> int:
             _line(
                 "authenticate_stored, wrong secret",
                 _times(lambda: authenticate_stored(store, None, wrong), args.repeat),
+            )
+        )
+        principal = authenticate_stored(store, None, token)
+        assert principal is not None and reverify(store, principal) == principal
+        print(
+            _line(
+                "reverify, a job's submitting key",
+                _times(lambda: reverify(store, principal), args.repeat),
             )
         )
         store.close()
