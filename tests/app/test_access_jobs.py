@@ -78,6 +78,21 @@ def test_a_job_acts_for_the_key_that_submitted_it(make_client, db_url, tmp_path:
     assert secret.encode() not in raw and re.search(rb"obs_[0-9a-f]{16}_", raw) is None
 
 
+def test_a_job_of_observa_api_key_is_the_default_workspaces(make_client, db_url) -> None:
+    (cell_b,) = _keys(db_url, ("cell-b", "admin"))
+    client = make_client(api_key="env")
+    queued = client.post(
+        "/v1/selections", json=_selection(client, "env"), headers={**_h("env"), **ASYNC}
+    )
+    job = _wait_job(client, queued.json()["id"], "env")
+    assert job["status"] == "done", job
+    assert client.get(job["result_url"], headers=_h("env")).status_code == 200
+    assert client.get(job["result_url"], headers=_h(cell_b)).status_code == 404
+    assert client.get(f"/v1/jobs/{job['id']}", headers=_h(cell_b)).status_code == 404
+    (row,) = _job_rows(db_url)
+    assert (row["workspace"], row["key_id"], row["key_scope"]) == ("default", "env", "admin")
+
+
 def test_a_read_key_submits_no_job_and_reserves_no_idempotency_key(make_client, db_url) -> None:
     read, write = _keys(db_url, ("w", "read"), ("w", "write"))
     client = make_client()
