@@ -64,9 +64,9 @@ Errors: 422 with the field path and a sentence, 404 unknown ids, 413 over the bo
 DELETE; admin: everything); 500 is a defect of the service and carries a `request_id` (also in
 the `X-Request-ID` header of every response) to quote.
 
-Access: every stored result (robots, selections, calibrations) belongs to the workspace of the
-key that made it, and is a 404 for keys of other workspaces; the built-in example robots are
-visible to all. `OBSERVA_API_KEY` is an admin key of the workspace `default`.
+Access: every stored result (robots, selections, calibrations, jobs) belongs to the workspace
+of the key that made it, and is a 404 for keys of other workspaces; the built-in example robots
+are visible to all. `OBSERVA_API_KEY` is an admin key of the workspace `default`.
 """
 
 
