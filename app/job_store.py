@@ -8,11 +8,12 @@ queue engine's workers later) never both start one job.
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 
+from app.access import KeyScope, Principal
 from app.db import IdempotencyRow, JobRow, Store, new_id
 
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]
@@ -57,9 +58,13 @@ class JobStore:
 
     # ------------------------------------------------------------------ jobs
     def create(
-        self, operation: str, request: dict[str, Any], idempotency_key: str | None = None
+        self,
+        operation: str,
+        request: dict[str, Any],
+        idempotency_key: str | None,
+        principal: Principal,
     ) -> str:
-        """A new queued job; its id."""
+        """A new queued job submitted by ``principal``; its id."""
         job_id = new_id()
         row = JobRow(
             id=job_id,
@@ -69,17 +74,31 @@ class JobStore:
             progress={"phase": "queued", "fraction": 0.0},
             idempotency_key=idempotency_key,
             created_at=_now(),
+            workspace=principal.workspace,
+            key_id=principal.key_id,
+            key_scope=principal.scope,
         )
         with self._sessions() as session:
             session.add(row)
             session.commit()
         return job_id
 
-    def get(self, job_id: str) -> dict[str, Any] | None:
-        """The job (API view) or None."""
+    def get(self, job_id: str, workspace: str | None = None) -> dict[str, Any] | None:
+        """The job (API view) or None; also None when it belongs to another ``workspace`` than
+        the one given."""
         with self._sessions() as session:
             row = session.get(JobRow, job_id)
-            return None if row is None else job_out(row)
+            if row is None or (workspace is not None and row.workspace != workspace):
+                return None
+            return job_out(row)
+
+    def principal_of(self, job_id: str) -> Principal | None:
+        """Who submitted a job (its replay acts for them)."""
+        with self._sessions() as session:
+            row = session.get(JobRow, job_id)
+            if row is None:
+                return None
+            return Principal(row.workspace, cast("KeyScope", row.key_scope), row.key_id)
 
     def request_of(self, job_id: str) -> dict[str, Any] | None:
         """The stored HTTP request of a job."""
@@ -181,13 +200,16 @@ class JobStore:
 
     # ------------------------------------------------------------------ idempotency keys
     def begin_key(
-        self, key: str, fingerprint: str
+        self, key: str, fingerprint: str, workspace: str
     ) -> tuple[Literal["new", "replay", "mismatch", "pending"], IdempotencyRow | None]:
         """Reserve ``key`` for a request with ``fingerprint``, or say why not: ``replay`` (the
         stored answer of the same request), ``mismatch`` (another request used the key),
         ``pending`` (the same request is still being answered)."""
         with self._sessions() as session:
-            session.add(IdempotencyRow(key=key, fingerprint=fingerprint, created_at=_now()))
+            reserved = IdempotencyRow(
+                key=key, fingerprint=fingerprint, created_at=_now(), workspace=workspace
+            )
+            session.add(reserved)
             try:
                 session.commit()
                 return "new", None
@@ -195,7 +217,7 @@ class JobStore:
                 session.rollback()
             row = session.get(IdempotencyRow, key)
         if row is None:  # forgotten meanwhile: try once more
-            return self.begin_key(key, fingerprint)
+            return self.begin_key(key, fingerprint, workspace)
         if row.fingerprint != fingerprint:
             return "mismatch", row
         if row.status_code is None:

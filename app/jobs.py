@@ -14,6 +14,12 @@ Queued jobs survive a restart: at start, jobs left ``running`` by a process that
 queued again, and every queued job is resumed, oldest first. ``DELETE /v1/jobs/{id}`` cancels:
 a queued job never starts; a running one has its task cancelled, which kills its engine worker
 process (app.workers) at once.
+
+A job acts for the API key that submitted it (app.access): its workspace, scope and key id are
+stored on the job (never the secret), and the replay carries that principal in the ASGI scope,
+so the result lands in the submitter's workspace. A key revoked before its queued job runs is
+refused like any revoked key: the job ends ``failed`` with a 401 error, nothing computed or
+stored (a running job is not stopped by a revocation: it was let in before).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message
 
+from app.access import PRINCIPAL_SCOPE_KEY, Principal
 from app.job_store import JobStore
 from app.runner import JOB_PROGRESS, EngineRunner, in_thread
 
@@ -40,7 +47,8 @@ PROGRESS_WRITE_PERIOD_S = 0.5
 
 
 def job_request(method: str, path: str, content_type: str, body: bytes) -> dict[str, Any]:
-    """The stored form of an HTTP request (no credentials: the key is added on replay)."""
+    """The stored form of an HTTP request (no credentials: the job records who submitted it,
+    and the replay acts for that principal)."""
     return {
         "method": method,
         "path": path,
@@ -55,16 +63,16 @@ def operation_of(path: str) -> str:
 
 
 async def replay(
-    app: ASGIApp, request: dict[str, Any], api_key: str | None, job_id: str
+    app: ASGIApp, request: dict[str, Any], principal: Principal, job_id: str
 ) -> tuple[int, bytes]:
-    """Run a stored request through ``app``; its status code and body."""
+    """Run a stored request through ``app`` for ``principal`` (the key that submitted it: in
+    the ASGI scope, no key header; app.deps checks the key is still active); its status code
+    and body."""
     body = base64.b64decode(request["body_b64"])
     headers = [
         (b"content-type", str(request["content_type"]).encode("latin-1")),
         (b"content-length", str(len(body)).encode()),
     ]
-    if api_key:
-        headers.append((b"x-api-key", api_key.encode()))
     path = str(request["path"])
     scope = {
         "type": "http",
@@ -81,6 +89,7 @@ async def replay(
         "server": ("job", 0),
         "state": {},
         JOB_SCOPE_KEY: job_id,
+        PRINCIPAL_SCOPE_KEY: principal,
     }
     delivered = False
     status = 500
@@ -121,13 +130,11 @@ class JobQueue:
         jobs: JobStore,
         runner: EngineRunner,
         concurrency: int,
-        api_key: str | None,
     ) -> None:
         self.app = app
         self.jobs = jobs
         self.runner = runner
         self.concurrency = concurrency
-        self.api_key = api_key
         self._queue: asyncio.Queue[str] = asyncio.Queue()
         self._running: dict[str, asyncio.Task[None]] = {}
         self._consumers: list[asyncio.Task[None]] = []
@@ -149,9 +156,11 @@ class JobQueue:
             self._queue.put_nowait(job_id)
         self._consumers = [asyncio.ensure_future(self._consume()) for _ in range(self.concurrency)]
 
-    async def submit(self, operation: str, request: dict[str, Any], key: str | None) -> str:
-        """Store a queued job and queue it here; its id."""
-        job_id = await in_thread(self.jobs.create, operation, request, key)
+    async def submit(
+        self, operation: str, request: dict[str, Any], key: str | None, principal: Principal
+    ) -> str:
+        """Store a queued job of ``principal`` and queue it here; its id."""
+        job_id = await in_thread(self.jobs.create, operation, request, key, principal)
         self._queue.put_nowait(job_id)
         return job_id
 
@@ -198,7 +207,8 @@ async def execute(queue: JobQueue, job_id: str) -> None:
     """Run one claimed job and record its outcome (see module doc)."""
     jobs = queue.jobs
     request = await in_thread(jobs.request_of, job_id)
-    if request is None:
+    principal = await in_thread(jobs.principal_of, job_id)
+    if request is None or principal is None:
         return
     last_write = 0.0
     writing: asyncio.Future[None] | None = None
@@ -213,7 +223,7 @@ async def execute(queue: JobQueue, job_id: str) -> None:
 
     token = JOB_PROGRESS.set(report)
     try:
-        status, body = await replay(queue.app, request, queue.api_key, job_id)
+        status, body = await replay(queue.app, request, principal, job_id)
     except asyncio.CancelledError:
         if queue.draining:
             await asyncio.shield(in_thread(jobs.requeue, job_id))

@@ -58,7 +58,8 @@ def simulated_measurements(
 
 async def _real_robot(body: SimulationRequest, nominal: RobotModel, store: Any) -> RobotModel:
     if body.real is not None or body.real_robot_id is not None:
-        return await resolve_robot(RobotRef(robot=body.real, robot_id=body.real_robot_id), store)
+        ref = RobotRef(robot=body.real, robot_id=body.real_robot_id)
+        return await resolve_robot(ref, store, "real_robot_id")
     if body.perturbation is not None:
         p = body.perturbation
         with at("perturbation"):
