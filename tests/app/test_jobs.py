@@ -146,7 +146,7 @@ def test_sqlite_is_synchronous_full_in_wal(client) -> None:
 def test_a_calibration_past_its_time_limit_is_a_422(make_client, monkeypatch) -> None:
     import app.routers.calibrations as module
 
-    def slow(job):
+    def slow(job, progress=None):
         time.sleep(3.0)
 
     monkeypatch.setattr(module, "_compute", slow)
