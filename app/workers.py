@@ -12,6 +12,10 @@ Workers never outlive the server: each sets the Linux parent-death signal
 when its parent process is gone (other platforms, and the case where the thread that started the
 worker ended). Workers ignore SIGINT and SIGTERM: the server decides when they stop, so a
 signal sent to the whole process group does not cut the shutdown grace period short.
+
+Workers run at a lower CPU priority (:data:`ENGINE_NICENESS`): on a machine with fewer cores than
+runnable processes, the server process (event loop, cheap lane: fk, ``/healthz``) is scheduled
+before heavy engine work, which only loses the CPU time those milliseconds-long calls need.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ from typing import Any
 PR_SET_PDEATHSIG = 1
 #: Seconds between the watchdog's checks that the parent process is alive.
 WATCHDOG_PERIOD_S = 0.5
+#: Niceness added to every engine worker (``os.nice``; Linux CFS weight of nice 10 is ~1/9 of
+#: nice 0), so that under CPU contention the server's event loop and cheap lane come first.
+ENGINE_NICENESS = 10
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -70,6 +77,9 @@ def worker_main(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _die_with_parent(parent_pid)
+    if hasattr(os, "nice"):  # POSIX
+        with contextlib.suppress(OSError):
+            os.nice(ENGINE_NICENESS)
     if initializer is not None:
         initializer(*initargs)
     if warm_up is not None:

@@ -138,3 +138,23 @@ def test_engine_workers_die_with_a_killed_server(tmp_path: Path) -> None:
     finally:
         if server.poll() is None:
             server.kill()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_engine_workers_run_at_a_lower_cpu_priority() -> None:
+    from app.workers import ENGINE_NICENESS
+
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    runner = EngineRunner(1, Metrics(), processes=True)
+    runner.start()
+    try:
+        pid = runner.worker_pids()[0]
+        wanted = min(own + ENGINE_NICENESS, 19)
+        deadline = time.monotonic() + 30
+        nice = own
+        while time.monotonic() < deadline and nice != wanted:
+            nice = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+            time.sleep(0.05)
+        assert ENGINE_NICENESS > 0 and nice == wanted, (own, nice)
+    finally:
+        runner.close()
