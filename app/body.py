@@ -3,7 +3,8 @@
 FastAPI parses and validates a declared body on the event loop; for a selection over 2,000
 candidates that is ~15 ms of GIL-holding work per request, and a burst of such requests would
 delay ``/healthz``. :func:`offloaded_body` makes a route read its raw body on the loop and run
-``Model.model_validate_json`` in a worker thread instead, with the same 422 shape (``loc``
+``Model.model_validate_json`` in a worker thread instead (bodies over
+:data:`INLINE_BODY_BYTES`; small ones, e.g. an fk call's, are validated inline), with the same 422 shape (``loc``
 starting with ``"body"``). The OpenAPI document is generated from the undecorated endpoint
 (:func:`docs_router`), so it is exactly what FastAPI would publish for the declared body.
 """
@@ -23,12 +24,17 @@ from pydantic import BaseModel, ValidationError
 from app.runner import in_thread
 
 DOCS_ENDPOINT = "__observa_docs_endpoint__"
+#: Bodies up to this size are validated on the event loop (tens of microseconds: under CPU
+#: contention a thread hop costs more wall time than it saves); larger ones in a thread.
+INLINE_BODY_BYTES = 16 * 1024
 
 
 def _body_parser(model: type[BaseModel]) -> Callable[[Request], Any]:
     async def parse(request: Request) -> BaseModel:
         raw = await request.body()
         try:
+            if len(raw) <= INLINE_BODY_BYTES:
+                return model.model_validate_json(raw)
             return await in_thread(model.model_validate_json, raw)
         except ValidationError as exc:
             errors = [

@@ -19,17 +19,18 @@ from app.settings import Settings
 from core.robot import RobotModel
 
 
-def get_app_settings(request: Request) -> Settings:
-    """The settings the app was started with."""
+async def get_app_settings(request: Request) -> Settings:
+    """The settings the app was started with. (These getters are ``async``: FastAPI runs a
+    plain ``def`` dependency in a thread, a hop per dependency per request under load.)"""
     return request.app.state.settings
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     """The app's store (opened in the lifespan)."""
     return request.app.state.store
 
 
-def get_runner(request: Request) -> EngineRunner:
+async def get_runner(request: Request) -> EngineRunner:
     """The app's engine runner."""
     return request.app.state.runner
 

@@ -130,6 +130,9 @@ class JobQueue:
         self.api_key = api_key
         self._queue: asyncio.Queue[str] = asyncio.Queue()
         self._running: dict[str, asyncio.Task[None]] = {}
+        # Jobs this process claimed and has not finished: stop() queues any of them again that
+        # a claim or an interrupted requeue left "running" in the store.
+        self._claimed: set[str] = set()
         self._consumers: list[asyncio.Task[None]] = []
         self.draining = False
 
@@ -170,7 +173,9 @@ class JobQueue:
             job_id = await self._queue.get()
             if self.draining:
                 return  # stays queued in the store; resumed after the restart
+            self._claimed.add(job_id)
             if not await in_thread(self.jobs.claim, job_id):
+                self._claimed.discard(job_id)
                 continue  # cancelled while queued
             task = asyncio.ensure_future(execute(self, job_id))
             self._running[job_id] = task
@@ -178,6 +183,7 @@ class JobQueue:
                 await asyncio.wait([task])
             finally:
                 self._running.pop(job_id, None)
+            self._claimed.discard(job_id)
 
     async def stop(self, grace_s: float) -> None:
         """Stop taking jobs (queued ones stay queued in the store); let running ones finish for
@@ -192,6 +198,10 @@ class JobQueue:
                 task.cancel()
             if late:
                 await asyncio.wait(late, timeout=5.0)
+        # A consumer cancelled just after its claim, or a task cancelled inside its requeue,
+        # leaves the job "running": queued again here (a no-op on jobs that ended).
+        for job_id in list(self._claimed):
+            await in_thread(self.jobs.requeue, job_id)
 
 
 async def execute(queue: JobQueue, job_id: str) -> None:

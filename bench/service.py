@@ -9,18 +9,22 @@ store, waits for ``/readyz``, then prints the selection latency p50/p95/max, err
 Then the fairness figures: ``--queued`` (60) selections sent at once while ``/v1/fk`` is
 probed every 50 ms (target: fk p95 <= 100 ms; the heavy queue is bounded, the excess answered
 503), and the server's RSS (with its engine workers) before and after a burst of ``--burst``
-(200) selections.
+(200) selections (peak sampled every 100 ms; ``--burst 0`` skips it). ``--background-load N``
+runs N CPU-spinning processes meanwhile (a shared machine); ``--server-root`` serves another
+checkout's code (A/B comparisons, e.g. a worktree of the previous commit).
 
 Usage::
 
     python3 bench/service.py [--clients 20] [--candidates 2000] [--count 60] [--rounds 1]
                              [--method auto] [--time-limit 10] [--engine-workers 2] [--threads]
                              [--queued 60] [--burst 200] [--skip-load]
+                             [--server-root PATH] [--background-load N]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import os
 import socket
@@ -106,33 +110,56 @@ def rss_mb(pid: int) -> float:
     return total / 1024
 
 
-def heavy_burst(base: str, body: dict[str, Any], n: int) -> tuple[dict[int, int], list[float]]:
-    """``n`` selections sent at once (one thread each) while /v1/fk is probed every 50 ms;
-    (status code counts, fk latencies s)."""
+def fk_probe(base: str, stop: Any, results: Any) -> None:
+    """POST /v1/fk (2 poses) every 50 ms until ``stop``; put [latency s] on ``results``. A
+    process of its own, so the burst's client threads (JSON encoding, GIL) cannot delay it."""
+    fk: list[float] = []
+    with httpx.Client(base_url=base, timeout=30.0) as c:
+        while not stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                r = c.post("/v1/fk", json={"robot_id": "seed", "q": [[0.0] * 6, [10.0] * 6]})
+                if r.status_code == 200:
+                    fk.append(time.perf_counter() - t0)
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.05)
+    results.put(fk)
+
+
+def heavy_burst(
+    base: str, pid: int, body: dict[str, Any], n: int
+) -> tuple[dict[int, int], list[float], float]:
+    """``n`` selections sent at once (one thread each) while /v1/fk is probed every 50 ms
+    (another process) and the service's RSS sampled every 100 ms; (status code counts, fk
+    latencies s, peak RSS MB of the server and its engine workers)."""
     statuses: dict[int, int] = {}
     lock = threading.Lock()
-    stop = threading.Event()
-    fk: list[float] = []
+    done = threading.Event()
+    peak = [rss_mb(pid)]
+    data = json.dumps(body).encode()  # encoded once: the clients' own CPU use stays small
 
     def one(seed: int) -> None:
+        payload = data[:-1] + f', "seed": {seed}}}'.encode()
         with httpx.Client(base_url=base, timeout=600.0) as c:
             try:
-                code = c.post("/v1/selections", json={**body, "seed": seed}).status_code
+                code = c.post(
+                    "/v1/selections", content=payload, headers={"content-type": "application/json"}
+                ).status_code
             except httpx.HTTPError:
                 code = -1
         with lock:
             statuses[code] = statuses.get(code, 0) + 1
 
-    def fk_probe() -> None:
-        with httpx.Client(base_url=base, timeout=30.0) as c:
-            while not stop.is_set():
-                t0 = time.perf_counter()
-                r = c.post("/v1/fk", json={"robot_id": "seed", "q": [[0.0] * 6, [10.0] * 6]})
-                if r.status_code == 200:
-                    fk.append(time.perf_counter() - t0)
-                time.sleep(0.05)
+    def sample() -> None:
+        while not done.wait(0.1):
+            peak[0] = max(peak[0], rss_mb(pid))
 
-    prober = threading.Thread(target=fk_probe)
+    ctx = multiprocessing.get_context("spawn")
+    stop, results = ctx.Event(), ctx.Queue()
+    prober = ctx.Process(target=fk_probe, args=(base, stop, results))
+    sampler = threading.Thread(target=sample)
+    sampler.start()
     threads = [threading.Thread(target=one, args=(i,)) for i in range(n)]
     for t in threads:
         t.start()
@@ -141,8 +168,17 @@ def heavy_burst(base: str, body: dict[str, Any], n: int) -> tuple[dict[int, int]
     for t in threads:
         t.join()
     stop.set()
+    fk = results.get(timeout=60)
     prober.join()
-    return statuses, fk
+    done.set()
+    sampler.join()
+    return statuses, fk, peak[0]
+
+
+def burner(stop: Any) -> None:
+    """Spin one CPU until ``stop`` (stands in for the other work of a shared machine)."""
+    while not stop.is_set():
+        sum(range(10_000))
 
 
 def main() -> int:
@@ -160,6 +196,18 @@ def main() -> int:
     )
     parser.add_argument("--burst", type=int, default=200, help="heavy requests in the burst")
     parser.add_argument("--skip-load", action="store_true", help="only the fk and burst figures")
+    parser.add_argument(
+        "--server-root",
+        type=Path,
+        default=ROOT,
+        help="serve the code of this checkout (A/B comparisons; default this one)",
+    )
+    parser.add_argument(
+        "--background-load",
+        type=int,
+        default=0,
+        help="CPU-spinning processes at nice 0 meanwhile (a shared machine's other work)",
+    )
     args = parser.parse_args()
 
     port = free_port()
@@ -187,11 +235,16 @@ def main() -> int:
             "warning",
             "--no-access-log",
         ],
-        cwd=ROOT,
+        cwd=args.server_root,
         env=env,
     )
+    ctx = multiprocessing.get_context("spawn")
+    spin = ctx.Event()
+    burners = [ctx.Process(target=burner, args=(spin,)) for _ in range(args.background_load)]
     try:
         wait_ready(base)
+        for b in burners:
+            b.start()
         with httpx.Client(base_url=base, timeout=120.0) as c:
             r = c.post(
                 "/v1/candidates",
@@ -213,7 +266,6 @@ def main() -> int:
         statuses: dict[str, int] = {}
         lock = threading.Lock()
         # The prober is its own process, so the clients' JSON work cannot delay its timing.
-        ctx = multiprocessing.get_context("spawn")
         stop, results = ctx.Event(), ctx.Queue()
         prober = ctx.Process(target=probe, args=(base, stop, results))
 
@@ -285,6 +337,9 @@ def main() -> int:
         code = fairness(base, server.pid, body, args)
         return 0 if not errors and health_errors == 0 and code == 0 else 1
     finally:
+        spin.set()
+        for b in burners:
+            b.join()
         server.terminate()
         try:
             server.wait(timeout=20)
@@ -301,22 +356,30 @@ def fairness(base: str, pid: int, body: dict[str, Any], args: argparse.Namespace
             c.post("/v1/fk", json={"robot_id": "seed", "q": [[0.0] * 6, [10.0] * 6]})
             idle.append(1000 * (time.perf_counter() - t0))
             time.sleep(0.05)
-    print(f"fk idle: p50 {percentile(idle, 50):.1f} ms  p95 {percentile(idle, 95):.1f} ms")
-    statuses, fk = heavy_burst(base, body, args.queued)
+    load = os.getloadavg()[0]
+    print(
+        f"fk idle: p50 {percentile(idle, 50):.1f} ms  p95 {percentile(idle, 95):.1f} ms  "
+        f"(load average {load:.1f}, background load {args.background_load}, server "
+        f"{args.server_root})"
+    )
+    statuses, fk, _ = heavy_burst(base, pid, body, args.queued)
     ms = [1000 * x for x in fk]
     print(
         f"fk behind {args.queued} selections at once: {len(ms)} fk calls, latency ms p50 "
         f"{percentile(ms, 50):.1f}  p95 {percentile(ms, 95):.1f}  max "
-        f"{max(ms) if ms else float('nan'):.1f} (target p95 <= 100); selection answers {statuses}"
+        f"{max(ms) if ms else float('nan'):.1f} (target p95 <= 100); selection answers "
+        f"{statuses}; load average {os.getloadavg()[0]:.1f}"
     )
-    before = rss_mb(pid)
-    statuses, fk = heavy_burst(base, body, args.burst)
-    after = rss_mb(pid)
-    ready = httpx.get(f"{base}/readyz", timeout=5.0).status_code
-    print(
-        f"burst of {args.burst} selections: answers {statuses}; RSS (server + engine workers) "
-        f"{before:.0f} MB before, {after:.0f} MB after; /readyz afterwards {ready}"
-    )
+    if args.burst > 0:
+        before = rss_mb(pid)
+        answers, _, peak = heavy_burst(base, pid, body, args.burst)
+        after = rss_mb(pid)
+        ready = httpx.get(f"{base}/readyz", timeout=5.0).status_code
+        print(
+            f"burst of {args.burst} selections: answers {answers}; RSS (server + engine "
+            f"workers) {before:.0f} MB before, peak {peak:.0f} MB during, {after:.0f} MB after "
+            f"(+{peak - before:.0f} MB); /readyz afterwards {ready}"
+        )
     return 0 if fk and percentile(ms, 95) <= 100 else 1
 
 

@@ -3,11 +3,15 @@ openapi.json: test_openapi.py), in the test suite, not bench: every operation, a
 cases each, served by the ASGI app in-process.
 
 Checks: every built-in check of schemathesis (no 5xx, documented status codes, content types,
-headers and bodies, negative data refused, authentication not ignored), on every operation,
-except "positive data accepted": a request can fit the schema and still be refused with the
-documented 422 for what a schema cannot say (six joint values for a six-joint stored robot, a
-count above the number of candidates). The app has an API key, so that the authentication
-check means something.
+headers and bodies, negative data refused, missing required headers, unsupported methods and
+their ``Allow``, authentication not ignored, positive data accepted), on every operation. One
+refinement of "positive data accepted" (:func:`positive_data_accepted`): a request can fit the
+schema and still be refused with the documented 422 for what a schema cannot say (six joint
+values for a six-joint stored robot, a count above the number of candidates); such a 422 is
+accepted only when every error it lists is the service's own ``value_error``, never a schema
+error (``missing``, ``int_type``, ``greater_than``, ...), which would mean the published schema
+and the validation disagree. The app has an API key, so that the authentication check means
+something.
 """
 
 from __future__ import annotations
@@ -50,6 +54,20 @@ def started_app():
         yield APP
 
 
+def positive_data_accepted(ctx, response, case) -> bool | None:
+    """schemathesis' ``positive_data_acceptance``, except a 422 listing only ``value_error``s
+    (see the module doc)."""
+    if response.status_code == 422:
+        detail = response.json().get("detail")
+        if (
+            isinstance(detail, list)
+            and detail
+            and all(e.get("type") == "value_error" for e in detail)
+        ):
+            return None
+    return positive_data_acceptance(ctx, response, case)
+
+
 @schema.parametrize()
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck))
 def test_api_conforms_on_generated_input(case, started_app) -> None:
@@ -58,5 +76,7 @@ def test_api_conforms_on_generated_input(case, started_app) -> None:
     if case.headers:
         case.headers.pop("Idempotency-Key", None)
     case.call_and_validate(
-        headers={"X-API-Key": API_KEY}, excluded_checks=[positive_data_acceptance]
+        headers={"X-API-Key": API_KEY},
+        excluded_checks=[positive_data_acceptance],
+        additional_checks=[positive_data_accepted],
     )
