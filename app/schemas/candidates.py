@@ -7,7 +7,7 @@ from typing import Any
 from pydantic import BaseModel, Field, model_validator
 
 from app.schemas.cell import CellFields
-from app.schemas.common import Number, Pose, RobotRef, Strict, with_example
+from app.schemas.common import SEED_BOUND, Number, Pose, RobotRef, Strict, with_example
 from core.candidates import CandidateSet, FeasibleCandidates
 from core.feasibility import REASONS
 
@@ -53,7 +53,7 @@ class CandidatesRequest(RobotRef, CellFields):
         None,
         strict=True,
         ge=0,
-        le=2**63 - 1,
+        lt=SEED_BOUND,
         description="Random seed (same seed, same candidates).",
     )
     box: Box | None = Field(None, description="Keep only poses whose TCP is inside this box (mm).")

@@ -19,6 +19,10 @@ from core.vocabulary import Convention, Criterion, Measure, Method, RobustLoss  
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
 #: A payload mass, kg: finite and ≥ 0 (a negative or NaN payload is a 422 naming the field).
 PayloadKg = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1e6)]
+#: Seeds are below this (an int64). Exclusive, and a power of two, because the OpenAPI document
+#: stores bounds as doubles: a maximum of 2**63 - 1 is published as 2**63 and the schema would
+#: admit a seed that validation refuses (schemathesis' positive-data check found it).
+SEED_BOUND = 2**63
 #: What an id of a stored item may be (also the pattern of form fields holding one).
 IDENTIFIER_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 Identifier = Annotated[

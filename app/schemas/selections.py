@@ -10,6 +10,7 @@ from app.convert import finite_or_none, indices_out
 from app.schemas.cell import CellFields, MeasuringOrder, OrderOptions, Rejected
 from app.schemas.common import (
     EXAMPLE_Q,
+    SEED_BOUND,
     Identifier,
     Indices,
     Noise,
@@ -101,7 +102,7 @@ class SelectionRequest(RobotRef, CellFields):
         None,
         strict=True,
         ge=0,
-        le=2**63 - 1,
+        lt=SEED_BOUND,
         description="Seed of the search's random restarts; null means the default seed 0 (the"
         " same request gives the same answer).",
     )
