@@ -286,26 +286,27 @@ async def create_calibration_csv(
     robust: Annotated[
         Robust, Form(description="'cauchy' (default; robust), 'huber' or 'none' (plain LSQ).")
     ] = DEFAULT_ROBUST,
+    # Not nullable below: a form field cannot carry null (omit one for its default).
     noise_position_mm: Annotated[
-        float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
+        float, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ position, mm.")
     ] = None,
     noise_orientation_deg: Annotated[
-        float | None, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
+        float, Form(gt=0, le=1e6, allow_inf_nan=False, description="σ orientation, deg.")
     ] = None,
     max_iterations: Annotated[int, Form(ge=1, le=10_000, description="Per fit.")] = 100,
     allow_outside_limits: Annotated[
         bool, Form(description="Accept rows outside the joint limits (default: 422).")
     ] = False,
     time_limit_s: Annotated[
-        float | None,
+        float,
         Form(gt=0, le=86_400, allow_inf_nan=False, description="Seconds (as in the JSON route)."),
     ] = None,
     holdout: Annotated[
-        float | None,
+        float,
         Form(gt=0, lt=1, allow_inf_nan=False, description="Fraction held out as validation."),
     ] = None,
     folds: Annotated[
-        int | None, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
+        int, Form(ge=2, le=20, description="k-fold CV when no holdout (default 5).")
     ] = 5,
     seed: Annotated[int, Form(ge=0, le=2**32 - 1, description="Seed of holdout/folds.")] = 0,
     compliance: Annotated[

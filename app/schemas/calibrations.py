@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import lru_cache
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Field
 
 from app.responses import finite_or_none, floats
 from app.schemas.common import (
     Indices,
+    Integral,
     Measure,
     Noise,
     Number,
@@ -124,7 +125,7 @@ class CalibrationRequest(RobotRef):
         description="k of the k-fold cross-validation reported when neither 'validation' nor "
         "'holdout' is given; null: none.",
     )
-    seed: int = Field(
+    seed: Annotated[int, Integral] = Field(
         0, strict=True, ge=0, le=2**32 - 1, description="Seed of 'holdout' and 'folds'."
     )
     criterion: Literal["bic", "aic", "rank"] = Field(

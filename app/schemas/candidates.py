@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, model_validator
 
 from app.schemas.cell import CellFields
-from app.schemas.common import SEED_BOUND, Number, Pose, RobotRef, Strict, with_example
+from app.schemas.common import SEED_MAX, Integral, Number, Pose, RobotRef, Strict, with_example
 from core.candidates import CandidateSet, FeasibleCandidates
 from core.feasibility import REASONS
 
@@ -42,18 +42,20 @@ class CandidatesRequest(RobotRef, CellFields):
 
     model_config = with_example(_example)
 
-    count: int = Field(ge=1, strict=True, description="Number of candidate poses wanted.")
+    count: Annotated[int, Integral] = Field(
+        ge=1, strict=True, description="Number of candidate poses wanted."
+    )
     measure: str | None = Field(
         None,
         pattern=r"^(pose|position|x|y|z|[xyz]{2,12})$",
         description="Measurement kind of every candidate ('pose', 'position', 'x', 'y', 'z'), or"
         " single coordinates cycled over the candidates, e.g. 'xyz' (x, y, z, x, ...: the jig).",
     )
-    seed: int | None = Field(
+    seed: Annotated[int | None, Integral] = Field(
         None,
         strict=True,
         ge=0,
-        lt=SEED_BOUND,
+        le=SEED_MAX,
         description="Random seed (same seed, same candidates).",
     )
     box: Box | None = Field(None, description="Keep only poses whose TCP is inside this box (mm).")

@@ -6,7 +6,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 from app.responses import finite_or_none
 from core.observability import Indices as CoreIndices
@@ -19,10 +19,25 @@ from core.vocabulary import Convention, Criterion, Measure, Method, RobustLoss  
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-1e9, le=1e9)]
 #: A payload mass, kg: finite and ≥ 0 (a negative or NaN payload is a 422 naming the field).
 PayloadKg = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0, le=1e6)]
-#: Seeds are below this (an int64). Exclusive, and a power of two, because the OpenAPI document
-#: stores bounds as doubles: a maximum of 2**63 - 1 is published as 2**63 and the schema would
-#: admit a seed that validation refuses (schemathesis' positive-data check found it).
-SEED_BOUND = 2**63
+
+
+def integral(value: Any) -> Any:
+    """``987.0`` → ``987``: JSON Schema's ``integer`` includes numbers whose fraction is zero,
+    so such a request fits the published schema and must validate; booleans and strings stay
+    refused by the strict int fields this runs before."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+#: Before a strict int field: takes JSON's integral numbers such as ``987.0`` (:func:`integral`).
+Integral = BeforeValidator(integral)
+
+#: The largest seed: 2**53 - 1, the largest integer every JSON reader holds exactly (a double,
+#: JavaScript's MAX_SAFE_INTEGER). The OpenAPI document stores bounds as doubles too: the
+#: former int64 bound 2**63 - 1 was published as 2**63, and clients generating from the schema
+#: (schemathesis) sent seeds that validation refused.
+SEED_MAX = 2**53 - 1
 #: What an id of a stored item may be (also the pattern of form fields holding one).
 IDENTIFIER_PATTERN = r"^[A-Za-z0-9_.:-]+$"
 Identifier = Annotated[

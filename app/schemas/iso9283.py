@@ -3,12 +3,12 @@ measurements (core.iso9283, docs/iso9283.md)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field
 
 from app.schemas.candidates import Box
-from app.schemas.common import Frame, Number, RobotRef, Strict, with_example
+from app.schemas.common import Frame, Integral, Number, RobotRef, Strict, with_example
 
 
 def _poses_example() -> dict[str, Any]:
@@ -35,7 +35,7 @@ class IsoPosesRequest(RobotRef):
 
     model_config = with_example(_poses_example)
 
-    seed: int = Field(
+    seed: Annotated[int, Integral] = Field(
         0, strict=True, ge=0, le=2**32 - 1, description="Seed of the working-space samples."
     )
     box: Box | None = Field(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 from pydantic import BaseModel, Field, model_validator
 
@@ -10,9 +10,10 @@ from app.convert import finite_or_none, indices_out
 from app.schemas.cell import CellFields, MeasuringOrder, OrderOptions, Rejected
 from app.schemas.common import (
     EXAMPLE_Q,
-    SEED_BOUND,
+    SEED_MAX,
     Identifier,
     Indices,
+    Integral,
     Noise,
     Parameters,
     PayloadKg,
@@ -64,7 +65,7 @@ class SelectionRequest(RobotRef, CellFields):
     model_config = with_example(_example)
 
     candidates: list[Candidate] = Field(min_length=1, description="The candidate poses (degrees).")
-    count: int | None = Field(
+    count: Annotated[int | None, Integral] = Field(
         None,
         ge=1,
         strict=True,
@@ -98,11 +99,11 @@ class SelectionRequest(RobotRef, CellFields):
         description="Bound on the selection's work, seconds (capped by OBSERVA_MAX_TIME_LIMIT_S,"
         " which is also the default).",
     )
-    seed: int | None = Field(
+    seed: Annotated[int | None, Integral] = Field(
         None,
         strict=True,
         ge=0,
-        lt=SEED_BOUND,
+        le=SEED_MAX,
         description="Seed of the search's random restarts; null means the default seed 0 (the"
         " same request gives the same answer).",
     )

@@ -12,7 +12,7 @@ from pydantic import BaseModel, Field, model_validator
 from app.schemas.calibrations import Measurement
 from app.schemas.common import (
     EXAMPLE_Q,
-    SEED_BOUND,
+    SEED_MAX,
     Identifier,
     Noise,
     Number,
@@ -45,7 +45,7 @@ class Perturbation(Strict):
 
     length_mm: Number = Field(0.5, ge=0, le=1e3, description="σ of each length shift, mm.")
     angle_deg: Number = Field(0.05, ge=0, le=10, description="σ of each angle shift, degrees.")
-    seed: int | None = Field(0, ge=0, lt=SEED_BOUND, description="Random seed of the draw.")
+    seed: int | None = Field(0, ge=0, le=SEED_MAX, description="Random seed of the draw.")
 
 
 class GrossErrors(Strict):
@@ -83,7 +83,7 @@ class SimulationRequest(RobotRef):
     )
     gross_errors: GrossErrors | None = Field(None, description="Optional blunders.")
     seed: int | None = Field(
-        0, ge=0, lt=SEED_BOUND, description="Random seed of the noise and the blunders."
+        0, ge=0, le=SEED_MAX, description="Random seed of the noise and the blunders."
     )
     allow_outside_limits: AllowOutsideLimits = False
     format: Literal["json", "csv"] = Field(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field, model_validator
 
-from app.schemas.common import SEED_BOUND, Number, Strict
+from app.schemas.common import SEED_MAX, Number, Strict
 
 #: Most work poses a request may give or ask for (W is a mean: more only cost time).
 MAX_WORK_POSES = 100_000
@@ -31,7 +31,7 @@ class Work(Strict):
     count: int | None = Field(
         None, ge=1, le=MAX_WORK_POSES, description="Poses drawn in the box (default 200)."
     )
-    seed: int | None = Field(None, ge=0, lt=SEED_BOUND, description="Seed of the box's draws.")
+    seed: int | None = Field(None, ge=0, le=SEED_MAX, description="Seed of the box's draws.")
     orientation_mm_per_deg: float | None = Field(
         None,
         gt=0,

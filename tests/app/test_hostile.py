@@ -125,10 +125,10 @@ def test_csv_quoted_newline_is_a_422_naming_line_and_column(client) -> None:
 def test_the_published_seed_bound_is_the_validated_one(client) -> None:
     doc = json.loads((ROOT / "openapi.json").read_text())
     seed = doc["components"]["schemas"]["CandidatesRequest"]["properties"]["seed"]["anyOf"][0]
-    # The document's bounds are doubles: the bound must be exact as one (2**63 is; 2**63 - 1
-    # was published rounded up to 2**63, admitting a seed that validation refuses).
-    assert seed["exclusiveMaximum"] == 2**63 and int(float(2**63)) == 2**63
+    # The document's bounds are doubles: the bound must be exact as one (2**53 - 1 is; the
+    # int64 bound 2**63 - 1 was published rounded up to 2**63, admitting refused seeds).
+    assert seed["maximum"] == 2**53 - 1 == int(float(2**53 - 1))
     body = {"robot_id": "seed", "count": 3}
-    assert client.post("/v1/candidates", json={**body, "seed": 2**63 - 1}).status_code == 200
-    r = client.post("/v1/candidates", json={**body, "seed": 2**63})
+    assert client.post("/v1/candidates", json={**body, "seed": 2**53 - 1}).status_code == 200
+    r = client.post("/v1/candidates", json={**body, "seed": 2**53})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "seed"]
