@@ -56,6 +56,16 @@ def test_booleans_are_not_integers(client) -> None:
     assert r.status_code == 422
 
 
+def test_integral_numbers_are_integers(client) -> None:
+    # JSON Schema's "integer" includes 5.0: a schema-valid count or seed is accepted.
+    r = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5.0, "seed": 2.0})
+    assert r.status_code == 200, r.text
+    again = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5, "seed": 2})
+    assert r.json()["candidates"] == again.json()["candidates"]
+    r = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5.5})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "count"]
+
+
 def test_security_headers(client) -> None:
     r = client.get("/healthz")
     assert r.headers["x-content-type-options"] == "nosniff"
