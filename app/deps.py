@@ -29,12 +29,13 @@ from app.settings import Settings
 from core.robot import RobotModel
 
 
-def get_app_settings(request: Request) -> Settings:
-    """The settings the app was started with."""
+async def get_app_settings(request: Request) -> Settings:
+    """The settings the app was started with. (These getters are ``async``: FastAPI runs a
+    plain ``def`` dependency in a thread, a hop per dependency per request under load.)"""
     return request.app.state.settings
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     """The app's store (opened in the lifespan), seen from the workspace of the request's key
     (:func:`require_api_key`, a dependency of every ``/v1`` router, runs first and records it).
     Without a recorded principal (``/readyz``) the view belongs to no workspace: it reads no
@@ -44,7 +45,7 @@ def get_store(request: Request) -> Store:
     return store.scoped(NO_WORKSPACE if principal is None else principal.workspace)
 
 
-def get_runner(request: Request) -> EngineRunner:
+async def get_runner(request: Request) -> EngineRunner:
     """The app's engine runner."""
     return request.app.state.runner
 

@@ -56,6 +56,16 @@ def test_booleans_are_not_integers(client) -> None:
     assert r.status_code == 422
 
 
+def test_integral_numbers_are_integers(client) -> None:
+    # JSON Schema's "integer" includes 5.0: a schema-valid count or seed is accepted.
+    r = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5.0, "seed": 2.0})
+    assert r.status_code == 200, r.text
+    again = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5, "seed": 2})
+    assert r.json()["candidates"] == again.json()["candidates"]
+    r = client.post("/v1/candidates", json={"robot_id": "seed", "count": 5.5})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "count"]
+
+
 def test_security_headers(client) -> None:
     r = client.get("/healthz")
     assert r.headers["x-content-type-options"] == "nosniff"
@@ -120,3 +130,15 @@ def test_csv_quoted_newline_is_a_422_naming_line_and_column(client) -> None:
     assert r.status_code == 422, r.text[:300]
     msg = r.json()["detail"][0]["msg"]
     assert "line 2" in msg and "value1" in msg and "zip" not in msg
+
+
+def test_the_published_seed_bound_is_the_validated_one(client) -> None:
+    doc = json.loads((ROOT / "openapi.json").read_text())
+    seed = doc["components"]["schemas"]["CandidatesRequest"]["properties"]["seed"]["anyOf"][0]
+    # The document's bounds are doubles: the bound must be exact as one (2**53 - 1 is; the
+    # int64 bound 2**63 - 1 was published rounded up to 2**63, admitting refused seeds).
+    assert seed["maximum"] == 2**53 - 1 == int(float(2**53 - 1))
+    body = {"robot_id": "seed", "count": 3}
+    assert client.post("/v1/candidates", json={**body, "seed": 2**53 - 1}).status_code == 200
+    r = client.post("/v1/candidates", json={**body, "seed": 2**53})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "seed"]

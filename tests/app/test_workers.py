@@ -168,3 +168,23 @@ def test_engine_progress_reaches_the_caller_before_the_reply(processes: bool) ->
         assert asyncio.run(runner.run("selection", report_steps, 3, progress=engine_progress)) == 3
     finally:
         runner.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_engine_workers_run_at_a_lower_cpu_priority() -> None:
+    from app.workers import ENGINE_NICENESS
+
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    runner = EngineRunner(1, Metrics(), processes=True)
+    runner.start()
+    try:
+        pid = runner.worker_pids()[0]
+        wanted = min(own + ENGINE_NICENESS, 19)
+        deadline = time.monotonic() + 30
+        nice = own
+        while time.monotonic() < deadline and nice != wanted:
+            nice = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+            time.sleep(0.05)
+        assert ENGINE_NICENESS > 0 and nice == wanted, (own, nice)
+    finally:
+        runner.close()
