@@ -4,9 +4,10 @@ FastAPI parses and validates a declared body on the event loop; for a selection 
 candidates that is ~15 ms of GIL-holding work per request, and a burst of such requests would
 delay ``/healthz``. :func:`offloaded_body` makes a route read its raw body on the loop and run
 ``Model.model_validate_json`` in a worker thread instead (bodies over
-:data:`INLINE_BODY_BYTES`; small ones, e.g. an fk call's, are validated inline), with the same 422 shape (``loc``
-starting with ``"body"``). The OpenAPI document is generated from the undecorated endpoint
-(:func:`docs_router`), so it is exactly what FastAPI would publish for the declared body.
+:data:`INLINE_BODY_BYTES`; small ones, e.g. an fk call's, are validated inline), with the same
+422 shape (``loc`` starting with ``"body"``). The OpenAPI document is generated from the
+undecorated endpoint (:func:`docs_router`), so it is exactly what FastAPI would publish for the
+declared body.
 """
 
 from __future__ import annotations
