@@ -1,4 +1,5 @@
-"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa simulate`` (:mod:`app.simulate`),
+"""The ``observa`` command: ``observa serve`` (uvicorn), ``observa worker`` (the jobs of every
+API replica, :mod:`app.worker_cli`), ``observa simulate`` (:mod:`app.simulate`),
 ``observa study`` (:mod:`app.study`), ``observa urdf FILE`` (a URDF's serial chain as the API's
 Robot JSON, :mod:`core.urdf`), ``observa --version``."""
 
@@ -92,6 +93,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="uvicorn's log level",
     )
     serve.set_defaults(handler=_serve)
+    from app import worker_cli
+
+    worker = commands.add_parser(
+        "worker",
+        help="run the jobs of every API replica (OBSERVA_QUEUE=procrastinate, PostgreSQL)",
+        description="Run queued jobs (heavy requests sent with 'Prefer: respond-async') for "
+        "every 'observa serve' on the same PostgreSQL store; needs OBSERVA_QUEUE=procrastinate "
+        "and OBSERVA_DATABASE_URL=postgresql+psycopg://... (see docs/deploy.md).",
+        formatter_class=DefaultsHelpFormatter,
+    )
+    worker_cli.add_arguments(worker)
+    worker.set_defaults(handler=worker_cli.run)
     from app import simulate
 
     sim = commands.add_parser(

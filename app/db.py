@@ -8,6 +8,7 @@ with the request that produced it. Every write commits before the call returns.
 from __future__ import annotations
 
 import uuid
+from contextvars import ContextVar
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -101,6 +102,16 @@ class ConflictError(ValueError):
 def new_id() -> str:
     """A fresh random id (32 hex digits)."""
     return uuid.uuid4().hex
+
+
+#: The id a request replayed as a job gives the resource it creates (the job's id; app.jobs).
+RESULT_ID: ContextVar[str | None] = ContextVar("observa_result_id", default=None)
+
+
+def result_id() -> str:
+    """The id of a selection or calibration being created: the job's id when run as a job (so
+    a job run twice, after its worker died, stores one resource), else a fresh one."""
+    return RESULT_ID.get() or new_id()
 
 
 def _now() -> datetime:
@@ -208,11 +219,17 @@ class Store:
     def put_result(
         self, kind: str, result_id: str, request: dict[str, Any], result: dict[str, Any]
     ) -> None:
-        """Store a ``"selection"`` or ``"calibration"`` with its request; commits."""
+        """Store a ``"selection"`` or ``"calibration"`` with its request; commits. An id stored
+        already keeps its first result (a job run again after its worker died stores once)."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             session.add(table(id=result_id, request=request, result=result, created_at=_now()))
-            session.commit()
+            try:
+                session.commit()
+            except IntegrityError:
+                session.rollback()
+                if session.get(table, result_id) is None:
+                    raise
 
     def get_result(self, kind: str, result_id: str) -> dict[str, Any] | None:
         """The stored response body of a selection or calibration, or None."""

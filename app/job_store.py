@@ -87,12 +87,14 @@ class JobStore:
             row = session.get(JobRow, job_id)
             return None if row is None else dict(row.request)
 
-    def claim(self, job_id: str) -> bool:
-        """``queued`` → ``running``; False when the job is not queued (cancelled, taken)."""
+    def claim(self, job_id: str, again: bool = False) -> bool:
+        """``queued`` → ``running``; False when the job is not queued (cancelled, taken).
+        ``again``: also take a job left ``running`` (by a worker that died; app.distributed)."""
+        taken = ("queued", "running") if again else ("queued",)
         with self._sessions() as session:
             changed = session.execute(
                 update(JobRow)
-                .where(JobRow.id == job_id, JobRow.status == "queued")
+                .where(JobRow.id == job_id, JobRow.status.in_(taken))
                 .values(
                     status="running",
                     started_at=_now(),

@@ -7,8 +7,8 @@ synchronous call would run (same validation, same engine call, same stored resul
 the answer: ``done`` with the response body (``result``) and a link to the stored resource
 (``result_url``), or ``failed`` with the status code and body of the error. So every heavy route
 (selections, calibrations, the CSV upload, routes added later) is a job with no code of its own,
-and a queue engine that carries jobs between machines later (e.g. procrastinate on PostgreSQL)
-needs only a task ``run_job(job_id)`` that calls :func:`execute` on a worker.
+and the queue engine that carries jobs between machines (app.distributed: procrastinate on
+PostgreSQL) has only a task ``run_job(job_id)`` that calls :func:`execute` on a worker.
 
 Queued jobs survive a restart: at start, jobs left ``running`` by a process that died are
 queued again, and every queued job is resumed, oldest first. ``DELETE /v1/jobs/{id}`` cancels:
@@ -24,10 +24,11 @@ import contextlib
 import json
 import logging
 import time
-from typing import Any
+from typing import Any, Protocol
 
 from starlette.types import ASGIApp, Message
 
+from app.db import RESULT_ID
 from app.job_store import JobStore
 from app.runner import JOB_PROGRESS, EngineRunner, in_thread
 
@@ -37,6 +38,22 @@ logger = logging.getLogger("observa")
 JOB_SCOPE_KEY = "observa.job"
 #: Least seconds between two progress writes of one job.
 PROGRESS_WRITE_PERIOD_S = 0.5
+#: Operations that store a resource under the job's id (app.db.result_id): its kind and the
+#: path it is read at.
+STORED_RESOURCES = {
+    "selections": ("selection", "/v1/selections"),
+    "calibrations": ("calibration", "/v1/calibrations"),
+    "calibrations/csv": ("calibration", "/v1/calibrations"),
+}
+
+
+class Executor(Protocol):
+    """What :func:`execute` runs a job with (:class:`JobQueue`, app.worker_cli.WorkerRuntime)."""
+
+    app: ASGIApp
+    jobs: JobStore
+    api_key: str | None
+    draining: bool
 
 
 def job_request(method: str, path: str, content_type: str, body: bytes) -> dict[str, Any]:
@@ -194,12 +211,29 @@ class JobQueue:
                 await asyncio.wait(late, timeout=5.0)
 
 
-async def execute(queue: JobQueue, job_id: str) -> None:
-    """Run one claimed job and record its outcome (see module doc)."""
+def _result_url(request: dict[str, Any], operation: str, result_id: Any) -> str | None:
+    if not isinstance(result_id, str):
+        return None
+    if operation in STORED_RESOURCES:
+        return f"{STORED_RESOURCES[operation][1]}/{result_id}"
+    return f"{request['path']}/{result_id}"
+
+
+async def execute(queue: Executor, job_id: str) -> None:
+    """Run one claimed job and record its outcome (see module doc). The resource it stores
+    takes the job's id; when an earlier run of the job (on a worker that died before recording
+    the outcome) stored it already, the job is done with that stored resource, not run again."""
     jobs = queue.jobs
     request = await in_thread(jobs.request_of, job_id)
     if request is None:
         return
+    operation = operation_of(str(request["path"]))
+    if operation in STORED_RESOURCES:
+        stored = await in_thread(jobs.store.get_result, STORED_RESOURCES[operation][0], job_id)
+        if stored is not None:
+            url = _result_url(request, operation, job_id)
+            await in_thread(jobs.finish, job_id, "done", result=stored, result_url=url)
+            return
     last_write = 0.0
     writing: asyncio.Future[None] | None = None
 
@@ -212,6 +246,7 @@ async def execute(queue: JobQueue, job_id: str) -> None:
         writing = asyncio.ensure_future(in_thread(jobs.set_progress, job_id, progress))
 
     token = JOB_PROGRESS.set(report)
+    id_token = RESULT_ID.set(job_id)
     try:
         status, body = await replay(queue.app, request, queue.api_key, job_id)
     except asyncio.CancelledError:
@@ -228,13 +263,14 @@ async def execute(queue: JobQueue, job_id: str) -> None:
         return
     finally:
         JOB_PROGRESS.reset(token)
+        RESULT_ID.reset(id_token)
         if writing is not None:
             with contextlib.suppress(BaseException):
                 await asyncio.shield(writing)
     parsed = _parsed(body)
     if 200 <= status < 300:
         result_id = parsed.get("id") if isinstance(parsed, dict) else None
-        url = f"{request['path']}/{result_id}" if isinstance(result_id, str) else None
+        url = _result_url(request, operation, result_id)
         await in_thread(jobs.finish, job_id, "done", result=parsed, result_url=url)
     elif status == 503 and queue.draining:
         await in_thread(jobs.requeue, job_id)  # refused by a stopping server: resume later

@@ -160,19 +160,30 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         active = settings if settings is not None else get_settings()
+        if active.queue == "procrastinate":  # jobs on `observa worker` processes
+            from app.distributed import check_settings
+
+            check_settings(active)  # a clear error before anything starts
         store = await in_thread(Store.open, active.database_url)
         await in_thread(seed_store, store)
         app.state.settings = active
         app.state.store = store
         job_store = JobStore(store)
-        await in_thread(job_store.forget_pending_keys)
+        if active.queue == "local":  # other replicas may be answering keys of their own
+            await in_thread(job_store.forget_pending_keys)
         runner = EngineRunner(
             active.engine_workers, app.state.metrics, processes=active.engine_processes
         )
         runner.start()
         app.state.runner = runner
         app.state.admission.gate = HeavyLane(active.engine_workers)
-        queue = JobQueue(app, job_store, runner, active.engine_workers, active.api_key)
+        queue: Any
+        if active.queue == "procrastinate":
+            from app.distributed import ProcrastinateQueue
+
+            queue = ProcrastinateQueue(app, job_store, active)
+        else:
+            queue = JobQueue(app, job_store, runner, active.engine_workers, active.api_key)
         app.state.jobs = queue
         await queue.start()
         stopping: list[asyncio.Future[None]] = []

@@ -62,6 +62,19 @@ def _bool(env: Mapping[str, str], name: str, default: bool) -> bool:
     raise SettingsError(f"{name}: expected 1/0 (true/false), got {raw!r}")
 
 
+#: Values of ``OBSERVA_QUEUE``.
+QUEUES = ("local", "procrastinate")
+
+
+def _choice(env: Mapping[str, str], name: str, choices: tuple[str, ...], default: str) -> str:
+    raw = (env.get(name) or "").strip().lower()
+    if raw == "":
+        return default
+    if raw not in choices:
+        raise SettingsError(f"{name}: expected one of {', '.join(choices)}, got {raw!r}")
+    return raw
+
+
 @dataclass(frozen=True)
 class Settings:
     """The service's configuration.
@@ -95,6 +108,11 @@ class Settings:
         (``OBSERVA_KEEP_ALIVE_S``).
     max_connections : ``observa serve``: connections (and requests) at once; more get 503
         (``OBSERVA_MAX_CONNECTIONS``).
+    queue : who runs jobs (``OBSERVA_QUEUE``): ``local`` (the default: each server process, in
+        process) or ``procrastinate`` (``observa worker`` processes on any machine, over the
+        PostgreSQL store; app.distributed).
+    stalled_after_s : ``procrastinate``: seconds without a worker's heartbeat after which its
+        jobs are run by another worker (``OBSERVA_STALLED_AFTER_S``).
     """
 
     database_url: str
@@ -111,6 +129,8 @@ class Settings:
     header_timeout_s: float = 10.0
     keep_alive_s: float = 5.0
     max_connections: int = 256
+    queue: str = "local"
+    stalled_after_s: float = 30.0
 
     @classmethod
     def from_env(cls, env: Mapping[str, str] | None = None) -> Settings:
@@ -134,6 +154,8 @@ class Settings:
             header_timeout_s=_float(env, "OBSERVA_HEADER_TIMEOUT_S", cls.header_timeout_s),
             keep_alive_s=_float(env, "OBSERVA_KEEP_ALIVE_S", cls.keep_alive_s),
             max_connections=_int(env, "OBSERVA_MAX_CONNECTIONS", cls.max_connections),
+            queue=_choice(env, "OBSERVA_QUEUE", QUEUES, cls.queue),
+            stalled_after_s=_float(env, "OBSERVA_STALLED_AFTER_S", cls.stalled_after_s),
         )
 
 

@@ -21,7 +21,7 @@ from app.convert import (
     parameter_names,
     unique_ids,
 )
-from app.db import Store, new_id
+from app.db import Store, result_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
@@ -141,7 +141,7 @@ async def run_job(
         )
     robot = result.model.to_dict()
     robot["name"] = job.name if job.name is not None else f"{job.nominal.name} (calibrated)"
-    calibration_id = new_id()
+    calibration_id = result_id()
     notes = [*job.warnings, *(() if note is None else (note,))]
     fitted = job.fitted()  # a holdout part is not fitted
     reasons = misfit_reasons(
@@ -151,7 +151,7 @@ async def run_job(
         notes.append(misfit_warning(reasons))
     robot_id: str | None = f"cal-{calibration_id}"
     if result.converged and not reasons:
-        await in_thread(store.put_robot, robot, robot_id, "calibration")
+        await in_thread(store.ensure_robot, robot_id, robot, "calibration")
     else:
         robot_id = None  # a model that did not converge or does not fit is not for use
         why = "did not converge" if not result.converged else "does not fit the measurements"

@@ -21,7 +21,7 @@ from app.cell import (
     rejected_out,
 )
 from app.convert import check_count, core_noise, parameter_names, pose_arrays
-from app.db import new_id
+from app.db import result_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
@@ -137,7 +137,7 @@ async def create_selection(
         with at():
             result_i = await runner.run("selection", select_for_work, *args, **kwargs)
         base = task_space_body(result_i, sub_ids, keep_i)
-        base |= {"id": new_id(), "created_at": created_at}
+        base |= {"id": result_id(), "created_at": created_at}
         chosen = [int(keep[i]) for i in base["selected_index"]]
     else:
         assert body.count is not None  # the request validator requires it for D, E and A
@@ -160,7 +160,7 @@ async def create_selection(
                 compliance=body.compliance,
             )
         base = SelectionResponse.from_result(
-            result, sub_ids, id=new_id(), created_at=created_at
+            result, sub_ids, id=result_id(), created_at=created_at
         ).model_dump(mode="json")
         chosen = [int(keep[i]) for i in result.selected]
     # Always answer the poses in measuring order (issue 10): the request's order options, or
