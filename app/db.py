@@ -95,6 +95,10 @@ class IdempotencyRow(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
 
 
+#: PostgreSQL advisory lock key held while a process creates the store's tables.
+DDL_LOCK = 0x0B5E_DB
+
+
 class ConflictError(ValueError):
     """An id is already taken."""
 
@@ -149,9 +153,13 @@ class Store:
 
     @classmethod
     def open(cls, url: str) -> Store:
-        """Connect to ``url`` and create missing tables."""
+        """Connect to ``url`` and create missing tables (on PostgreSQL under an advisory lock:
+        replicas starting together never race to create one table)."""
         engine = make_engine(url)
-        Base.metadata.create_all(engine)
+        with engine.begin() as connection:
+            if engine.dialect.name == "postgresql":
+                connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": DDL_LOCK})
+            Base.metadata.create_all(connection)
         return cls(engine)
 
     def close(self) -> None:

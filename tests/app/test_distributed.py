@@ -1,0 +1,310 @@
+"""More than one machine (app.distributed, app.worker_cli): API replicas and workers over one
+PostgreSQL, jobs carried by procrastinate; a killed worker's job is run by another and stored
+once; a job cancelled on one API process stops on the worker running it.
+
+The processes are real ones (``python3 -m app.cli serve`` / ``worker``) on a throw-away cluster
+(tests/app/pg.py); skipped, saying why, without the PostgreSQL server binaries or psycopg."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from core.robot import load_example
+
+from .helpers import jig_measurements
+from .pg import postgres_cluster
+
+ROOT = Path(__file__).resolve().parents[2]
+ASYNC = {"Prefer": "respond-async"}
+FINAL = {"done", "failed", "cancelled"}
+#: The acceptance figures: 50 jobs, of which some calibrations (the rest small selections).
+N_JOBS, N_CALIBRATIONS = 50, 6
+#: Seconds without heartbeat before a worker's jobs are retried (kept short for the test).
+STALLED_AFTER_S = 3
+#: The job (by submission order) that runs for SLOW_JOB_S seconds; its worker is killed.
+SLOW_JOB, SLOW_JOB_S = 10, 6.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_ready(client: httpx.Client, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if client.get("/readyz").status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError(f"{client.base_url} never became ready")
+
+
+def _libpq(url: str) -> str:
+    from app.distributed import libpq_url
+
+    return libpq_url(url)
+
+
+def _sql(url: str, query: str, *args: object) -> list[tuple]:
+    import psycopg
+
+    with psycopg.connect(_libpq(url), autocommit=True) as connection:
+        return connection.execute(query, args or None).fetchall()
+
+
+class Cluster:
+    """2 ``observa serve`` on two ports and 2 ``observa worker``, one PostgreSQL store."""
+
+    def __init__(self, url: str, logs: Path) -> None:
+        self.url = url
+        self.logs = logs
+        self.env = {
+            **os.environ,
+            "OBSERVA_DATABASE_URL": url,
+            "OBSERVA_QUEUE": "procrastinate",
+            "OBSERVA_STALLED_AFTER_S": str(STALLED_AFTER_S),
+            "OBSERVA_MAX_QUEUED": str(4 * N_JOBS),
+            "OBSERVA_SHUTDOWN_GRACE_S": "2",
+            "PYTHONPATH": str(ROOT),
+        }
+        self.apis: list[subprocess.Popen] = []
+        self.clients: list[httpx.Client] = []
+        self.workers: dict[str, subprocess.Popen] = {}
+        self.worker_ids: dict[int, str] = {}  # procrastinate's worker id -> name
+
+    def _start(self, args: list[str], log: str, **env: str) -> subprocess.Popen:
+        out = open(self.logs / log, "wb")  # noqa: SIM115 - closed with the process
+        return subprocess.Popen(
+            [sys.executable, "-m", "app.cli", *args],
+            cwd=ROOT,
+            env={**self.env, **env},
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+
+    def start_api(self) -> httpx.Client:
+        port = _free_port()
+        # API processes run no jobs: their engine (synchronous calls only) in threads.
+        args = ["serve", "--port", str(port), "--log-level", "warning"]
+        self.apis.append(self._start(args, f"api-{port}.log", OBSERVA_ENGINE_PROCESSES="0"))
+        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60)
+        self.clients.append(client)
+        return client
+
+    def start_worker(self, name: str) -> None:
+        """Start a worker and wait for it to register (so its procrastinate id is known)."""
+        args = ["worker", "--name", name, "--log-level", "info"]
+        self.workers[name] = self._start(args, f"{name}.log", OBSERVA_ENGINE_WORKERS="1")
+        self.wait_workers(len(self.workers))
+        (latest,) = _sql(self.url, "SELECT max(id) FROM procrastinate_workers")[0]
+        self.worker_ids[int(latest)] = name
+
+    def worker_running(self, job_id: str, timeout: float = 90.0) -> str:
+        """The name of the worker running job ``job_id`` (waits for it to start)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rows = _sql(
+                self.url,
+                "SELECT worker_id FROM procrastinate_jobs"
+                " WHERE status = 'doing' AND args->>'job_id' = %s",
+                job_id,
+            )
+            if rows and rows[0][0] is not None:
+                return self.worker_ids[int(rows[0][0])]
+            time.sleep(0.05)
+        raise AssertionError(f"job {job_id} never started; logs in {self.logs}")
+
+    def live_workers(self) -> int:
+        """Workers registered with a fresh heartbeat (procrastinate_workers)."""
+        rows = _sql(
+            self.url,
+            "SELECT count(*) FROM procrastinate_workers"
+            " WHERE last_heartbeat > now() - make_interval(secs => %s)",
+            STALLED_AFTER_S,
+        )
+        return int(rows[0][0])
+
+    def wait_workers(self, count: int, timeout: float = 90.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if self.live_workers() >= count:
+                    return
+            except Exception:  # noqa: BLE001 - the schema is created by the first process
+                pass
+            time.sleep(0.2)
+        raise AssertionError(f"fewer than {count} workers registered; logs in {self.logs}")
+
+    def stop(self) -> None:
+        processes = [*self.apis, *self.workers.values()]
+        for process in processes:
+            if process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+        for process in processes:
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        for client in self.clients:
+            client.close()
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    with postgres_cluster() as url:
+        logs = Path(tempfile.mkdtemp(prefix="observa-distributed-"))
+        running = Cluster(url, logs)
+        try:
+            running.start_api()
+            running.start_api()
+            for client in running.clients:  # the first one creates the schemas
+                _wait_ready(client)
+            running.start_worker("w1")
+            running.start_worker("w2")
+            yield running
+        finally:
+            running.stop()
+
+
+def _wait_jobs(client: httpx.Client, ids: list[str], timeout: float) -> dict[str, dict]:
+    deadline = time.monotonic() + timeout
+    jobs: dict[str, dict] = {}
+    while time.monotonic() < deadline:
+        for job_id in ids:
+            if job_id not in jobs or jobs[job_id]["status"] not in FINAL:
+                jobs[job_id] = client.get(f"/v1/jobs/{job_id}").json()
+        if all(job["status"] in FINAL for job in jobs.values()):
+            return jobs
+        time.sleep(0.25)
+    pending = {i: j["status"] for i, j in jobs.items() if j["status"] not in FINAL}
+    raise AssertionError(f"jobs not finished: {pending}")
+
+
+def _submit(client: httpx.Client, path: str, body: dict) -> str:
+    r = client.post(path, json=body, headers=ASYNC)
+    assert r.status_code == 202, r.text
+    return r.json()["id"]
+
+
+def test_a_job_cancelled_on_one_api_stops_on_the_worker_running_it(cluster) -> None:
+    a, b = cluster.clients
+    poses = a.post(
+        "/v1/candidates", json={"robot_id": "seed", "count": 30, "measure": "pose", "seed": 4}
+    ).json()["candidates"]
+    # The measuring-order solver runs to its time limit: a job of about 30 s.
+    body = {
+        "robot_id": "seed",
+        "candidates": poses,
+        "count": 8,
+        "method": "greedy",
+        "order": {"time_limit_s": 30},
+    }
+    job_id = _submit(b, "/v1/selections", body)
+    cluster.worker_running(job_id)
+    time.sleep(1.0)  # inside the engine
+    t0 = time.monotonic()
+    job = a.delete(f"/v1/jobs/{job_id}").json()
+    assert job["status"] == "cancelled", job
+    # Stopped on the worker within about a second (3 s allowed on a loaded CI machine).
+    assert time.monotonic() - t0 < 3.0
+    status = _sql(
+        cluster.url, "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s", job_id
+    )
+    assert status == [("aborted",)]
+    time.sleep(1.0)
+    assert b.get(f"/v1/jobs/{job_id}").json()["status"] == "cancelled"
+    assert a.get(f"/v1/selections/{job_id}").status_code == 404  # nothing stored
+    cluster.wait_workers(2, timeout=10)  # the worker is free again
+
+
+def test_fifty_jobs_two_apis_two_workers_one_killed_every_job_done_once(cluster) -> None:
+    a, b = cluster.clients
+    poses = a.post(
+        "/v1/candidates", json={"robot_id": "seed", "count": 30, "measure": "pose", "seed": 1}
+    ).json()["candidates"]
+    jig = a.post(
+        "/v1/candidates",
+        json={"robot_id": "seed", "count": 30, "measure": "position", "seed": 3},
+    ).json()["candidates"]
+    measurements = jig_measurements(jig, 0.0, seed=1)
+    kinds: dict[str, str] = {}
+    slow = ""
+    for k in range(N_JOBS):
+        client = (a, b)[k % 2]
+        if k % (N_JOBS // N_CALIBRATIONS) == 1 and k < N_CALIBRATIONS * (N_JOBS // N_CALIBRATIONS):
+            body = {"robot_id": "seed", "measurements": measurements, "name": f"cal {k}"}
+            kinds[_submit(client, "/v1/calibrations", body)] = "calibration"
+            continue
+        # Small selections (~0.1 s of engine each); one of about SLOW_JOB_S, the one whose
+        # worker is killed in the middle of it.
+        order = {"time_limit_s": SLOW_JOB_S if k == SLOW_JOB else 0.05}
+        body = {
+            "robot_id": "seed",
+            "candidates": poses,
+            "count": 6 + k % 4,
+            "method": "greedy",
+            "order": order,
+        }
+        job_id = _submit(client, "/v1/selections", body)
+        kinds[job_id] = "selection"
+        slow = job_id if k == SLOW_JOB else slow
+    assert list(kinds.values()).count("calibration") == N_CALIBRATIONS
+    ids = list(kinds)
+    # Either API process reports the depth of the one queue, read from the database.
+    depth = [c.get("/readyz").json()["queue"] for c in (a, b)]
+    assert all(d["jobs_queued"] + d["load"] > 0 for d in depth), depth
+
+    # SIGKILL the worker running the slow job, in the middle of it.
+    name = cluster.worker_running(slow)
+    time.sleep(1.0)
+    victim = cluster.workers[name]
+    victim.send_signal(signal.SIGKILL)
+    victim.wait(timeout=10)
+    killed_at = time.monotonic()
+
+    try:
+        jobs = _wait_jobs(b, ids, timeout=240)
+    except AssertionError:
+        rows = _sql(
+            cluster.url,
+            "SELECT id, status, attempts, worker_id, args->>'job_id' FROM procrastinate_jobs"
+            " WHERE status NOT IN ('succeeded')",
+        )
+        raise AssertionError(f"{rows}\nlogs in {cluster.logs}") from None
+    assert {job_id: job["status"] for job_id, job in jobs.items()} == dict.fromkeys(ids, "done")
+    # The killed worker's job was run again (a retry) by the other worker, after the heartbeat
+    # went stale, and is done.
+    # (procrastinate counts an attempt when a run ends, and when a stalled job is retried.)
+    retried = _sql(cluster.url, "SELECT args->>'job_id' FROM procrastinate_jobs WHERE attempts > 1")
+    assert retried == [(slow,)]
+    assert time.monotonic() - killed_at >= STALLED_AFTER_S
+    # Stored exactly once: one resource per job, under the job's id, and nothing else.
+    for table, kind in (("selections", "selection"), ("calibrations", "calibration")):
+        stored = sorted(row[0] for row in _sql(cluster.url, f"SELECT id FROM {table}"))
+        assert stored == sorted(i for i in ids if kinds[i] == kind)
+    robots = sorted(
+        r[0] for r in _sql(cluster.url, "SELECT id FROM robots WHERE source = 'calibration'")
+    )
+    assert robots == sorted(f"cal-{i}" for i in ids if kinds[i] == "calibration")
+    # Every result readable from either API process, the same as the job's result.
+    for job_id, job in jobs.items():
+        assert job["result_url"] == f"/v1/{kinds[job_id]}s/{job_id}"
+        for client in (a, b):
+            assert client.get(job["result_url"]).json() == job["result"]
+    robot = a.get(f"/v1/robots/cal-{next(i for i in ids if kinds[i] == 'calibration')}").json()
+    assert len(robot["joints"]) == len(load_example("seed").to_dict()["joints"])
