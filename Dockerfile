@@ -11,8 +11,10 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY core ./core
 COPY app ./app
+# EXTRAS: optional dependency groups, e.g. "[postgres]" (compose.yaml: PostgreSQL and workers).
+ARG EXTRAS=""
 RUN python3 -m pip install --upgrade pip \
- && python3 -m pip install . \
+ && python3 -m pip install ".${EXTRAS}" \
  && rm -rf /src/build
 
 # An unprivileged user owning only the data directory (the SQLite store lives there).

@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -308,3 +309,86 @@ def test_fifty_jobs_two_apis_two_workers_one_killed_every_job_done_once(cluster)
             assert client.get(job["result_url"]).json() == job["result"]
     robot = a.get(f"/v1/robots/cal-{next(i for i in ids if kinds[i] == 'calibration')}").json()
     assert len(robot["joints"]) == len(load_example("seed").to_dict()["joints"])
+
+
+# ---------------------------------------------------------------- without PostgreSQL
+
+
+def test_the_queue_setting_is_checked(make_client, capsys, monkeypatch) -> None:
+    from app.settings import Settings, SettingsError
+
+    with pytest.raises(SettingsError, match="OBSERVA_QUEUE"):
+        Settings.from_env({"OBSERVA_QUEUE": "celery"})
+    assert Settings.from_env({"OBSERVA_QUEUE": "Procrastinate"}).queue == "procrastinate"
+    assert Settings.from_env({}).queue == "local"  # the embedded default
+    with pytest.raises(SettingsError, match="OBSERVA_STALLED_AFTER_S"):
+        Settings.from_env({"OBSERVA_STALLED_AFTER_S": "0"})
+    # procrastinate on SQLite: a clear error at start, naming the setting to change
+    with pytest.raises(SettingsError, match="OBSERVA_DATABASE_URL"):
+        make_client(queue="procrastinate")
+    from app.cli import main
+
+    monkeypatch.setenv("OBSERVA_QUEUE", "local")
+    assert main(["worker"]) == 2
+    assert "OBSERVA_QUEUE=procrastinate" in capsys.readouterr().err
+
+
+def test_a_result_id_stored_twice_keeps_the_first(tmp_path) -> None:
+    from app.db import Store
+
+    store = Store.open(f"sqlite:///{tmp_path / 's.db'}")
+    store.put_result("selection", "job-1", {"a": 1}, {"id": "job-1", "n": 1})
+    store.put_result("selection", "job-1", {"a": 1}, {"id": "job-1", "n": 2})
+    assert store.get_result("selection", "job-1") == {"id": "job-1", "n": 1}
+    assert [r["id"] for r in store.list_results("selection")] == ["job-1"]
+    store.close()
+
+
+def test_a_job_whose_worker_died_after_storing_is_done_from_the_stored_result(
+    make_client, monkeypatch
+) -> None:
+    """A run that stored its selection and died before recording the job's outcome: the next
+    run (another worker's retry) finishes the job from the stored selection, with no second
+    selection and no second engine call."""
+    import app.routers.selections as selections
+    from app.job_store import JobStore
+    from app.jobs import execute
+
+    calls: list[int] = []
+    real_select = selections.select_poses
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real_select(*args, **kwargs)
+
+    monkeypatch.setattr(selections, "select_poses", counted)
+    real_finish = JobStore.finish
+    died = threading.Event()
+
+    def finish_or_die(self, job_id, status, **kwargs):
+        if status == "done" and not died.is_set():
+            died.set()  # the process is gone: the outcome is never written
+            return
+        real_finish(self, job_id, status, **kwargs)
+
+    monkeypatch.setattr(JobStore, "finish", finish_or_die)
+    client = make_client()
+    cands = client.post(
+        "/v1/candidates", json={"robot_id": "seed", "count": 30, "measure": "pose", "seed": 1}
+    ).json()["candidates"]
+    body = {"robot_id": "seed", "candidates": cands, "count": 6, "method": "greedy"}
+    job_id = _submit(client, "/v1/selections", body)
+    assert died.wait(30)
+    stored = client.get(f"/v1/selections/{job_id}").json()  # stored under the job's id
+    assert client.get(f"/v1/jobs/{job_id}").json()["status"] == "running"
+
+    queue = client.app.state.jobs
+    assert queue.jobs.claim(job_id, again=True)  # the retry takes the row left running
+    client.portal.call(execute, queue, job_id)
+    job = client.get(f"/v1/jobs/{job_id}").json()
+    assert job["status"] == "done" and job["result"] == stored
+    assert job["result_url"] == f"/v1/selections/{job_id}"
+    assert [s["id"] for s in client.get("/v1/selections").json()["items"]] == [job_id]
+    assert len(calls) == 1
+    # a plain run (not a retry) never takes a running job
+    assert not queue.jobs.claim(job_id)
