@@ -7,7 +7,7 @@ queue engine's workers later) never both start one job.
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from typing import Any, Literal
 
 from sqlalchemy import delete, func, select, update
@@ -222,8 +222,13 @@ class JobStore:
             session.execute(delete(IdempotencyRow).where(IdempotencyRow.key == key))
             session.commit()
 
-    def forget_pending_keys(self) -> None:
-        """At start: keys reserved by requests that a dead process never answered."""
+    def forget_pending_keys(self, older_than_s: float | None = None) -> None:
+        """At start: keys reserved by requests that a dead process never answered (with
+        ``older_than_s``: only those reserved that long ago; other replicas may be answering
+        the younger ones)."""
+        where = [IdempotencyRow.status_code.is_(None)]
+        if older_than_s is not None:
+            where.append(IdempotencyRow.created_at < _now() - timedelta(seconds=older_than_s))
         with self._sessions() as session:
-            session.execute(delete(IdempotencyRow).where(IdempotencyRow.status_code.is_(None)))
+            session.execute(delete(IdempotencyRow).where(*where))
             session.commit()

@@ -63,6 +63,17 @@ carries a `request_id` (also in the `X-Request-ID` header of every response) to 
 """
 
 
+#: Multiple of the longest request after which a pending idempotency key is forgotten at start
+#: by a replica (OBSERVA_QUEUE=procrastinate).
+PENDING_KEY_FACTOR = 2.0
+
+
+def longest_request_s(settings: Settings) -> float:
+    """Seconds a request may hold an idempotency key at most: its body's arrival, the engine's
+    time limit (a selection's ordering has as long again), and the shutdown grace."""
+    return settings.body_timeout_s + 2 * settings.max_time_limit_s + settings.shutdown_grace_s
+
+
 def seed_store(store: Store) -> None:
     """Store the built-in example robots (nominal models) under their names, if absent."""
     from core.robot import example_names, load_example
@@ -169,8 +180,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.settings = active
         app.state.store = store
         job_store = JobStore(store)
-        if active.queue == "local":  # other replicas may be answering keys of their own
-            await in_thread(job_store.forget_pending_keys)
+        # Other replicas may be answering keys of their own: only keys older than any request.
+        pending_s = None
+        if active.queue != "local":
+            pending_s = PENDING_KEY_FACTOR * longest_request_s(active)
+        await in_thread(job_store.forget_pending_keys, pending_s)
         runner = EngineRunner(
             active.engine_workers, app.state.metrics, processes=active.engine_processes
         )
