@@ -110,7 +110,7 @@ class Cluster:
         """Start a worker and wait for it to register (so its procrastinate id is known)."""
         args = ["worker", "--name", name, "--log-level", "info"]
         self.workers[name] = self._start(args, f"{name}.log", OBSERVA_ENGINE_WORKERS="1")
-        self.wait_workers(len(self.workers))
+        self.wait_workers(sum(p.poll() is None for p in self.workers.values()))
         (latest,) = _sql(self.url, "SELECT max(id) FROM procrastinate_workers")[0]
         self.worker_ids[int(latest)] = name
 
@@ -309,6 +309,38 @@ def test_fifty_jobs_two_apis_two_workers_one_killed_every_job_done_once(cluster)
             assert client.get(job["result_url"]).json() == job["result"]
     robot = a.get(f"/v1/robots/cal-{next(i for i in ids if kinds[i] == 'calibration')}").json()
     assert len(robot["joints"]) == len(load_example("seed").to_dict()["joints"])
+
+
+def test_a_worker_stopped_with_sigterm_hands_its_job_to_another(cluster) -> None:
+    """SIGTERM: the worker takes no new job, gives its running one OBSERVA_SHUTDOWN_GRACE_S (2 s
+    here), then stops it and queues it again; another worker runs it to the end, stored once."""
+    a, _ = cluster.clients
+    cluster.start_worker("w3")
+    poses = a.post(
+        "/v1/candidates", json={"robot_id": "seed", "count": 30, "measure": "pose", "seed": 5}
+    ).json()["candidates"]
+    body = {
+        "robot_id": "seed",
+        "candidates": poses,
+        "count": 7,
+        "method": "greedy",
+        "order": {"time_limit_s": SLOW_JOB_S},
+    }
+    job_id = _submit(a, "/v1/selections", body)
+    name = cluster.worker_running(job_id)
+    cluster.workers[name].send_signal(signal.SIGTERM)
+    assert cluster.workers[name].wait(timeout=30) == 0
+    (job,) = _wait_jobs(a, [job_id], timeout=120).values()
+    assert job["status"] == "done", job
+    assert [r[0] for r in _sql(cluster.url, "SELECT id FROM selections WHERE id = %s", job_id)] == [
+        job_id
+    ]
+    runs = _sql(
+        cluster.url,
+        "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s ORDER BY id",
+        job_id,
+    )
+    assert runs == [("aborted",), ("succeeded",)]
 
 
 # ---------------------------------------------------------------- without PostgreSQL
