@@ -119,6 +119,12 @@ class ProcrastinateQueue:
 
     @property
     def running(self) -> int:
+        """Jobs being computed in this process: none (they run on the workers). Admission
+        (app.heavy) so bounds the jobs waiting in the database, whatever the workers run."""
+        return 0
+
+    @property
+    def running_anywhere(self) -> int:
         """Jobs being computed by any worker (read at most :data:`DEPTH_PERIOD_S` ago)."""
         return self._running
 
@@ -189,19 +195,25 @@ async def defer(queue_app: App, job_id: str) -> None:
         await task.configure(queueing_lock=job_id).defer_async(job_id=job_id)
 
 
-async def retry_stalled(queue_app: App, stalled_after_s: float) -> int:
+async def retry_stalled(queue_app: App, jobs: JobStore, stalled_after_s: float) -> int:
     """Hand back to the queue the tasks of workers silent for ``stalled_after_s`` seconds (killed,
     or cut off); how many. Any worker may run this at any time: a task already handed back by
-    another one is skipped."""
+    another one is skipped. A stalled job cancelled meanwhile (``DELETE``) is not run again:
+    procrastinate fails its task, and its row is recorded ``cancelled``."""
     manager = queue_app.job_manager
     count = 0
     for job in await manager.get_stalled_jobs(
         queue=QUEUE_NAME, task_name=TASK_NAME, seconds_since_heartbeat=stalled_after_s
     ):
+        job_id = str(job.task_kwargs.get("job_id"))
         try:
             await manager.retry_job(job)
         except Exception:  # noqa: BLE001 - retried by another worker first
             continue
-        logger.warning("job %s: its worker stopped; queued again", job.task_kwargs.get("job_id"))
+        assert job.id is not None  # a stored job
+        if (await manager.get_job_status_async(job.id)).value == "failed":  # abort requested
+            await in_thread(jobs.finish, job_id, "cancelled")
+            continue
+        logger.warning("job %s: its worker stopped; queued again", job_id)
         count += 1
     return count

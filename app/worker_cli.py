@@ -98,7 +98,7 @@ async def sweep(queue_app: Any, jobs: JobStore, stalled_after_s: float) -> None:
     while True:
         await asyncio.sleep(period)
         try:
-            await retry_stalled(queue_app, stalled_after_s)
+            await retry_stalled(queue_app, jobs, stalled_after_s)
             if loop.time() - last_orphans >= ORPHAN_AFTER_S:
                 last_orphans = loop.time()
                 await requeue_orphans(queue_app, jobs, ORPHAN_AFTER_S)

@@ -343,6 +343,33 @@ def test_a_worker_stopped_with_sigterm_hands_its_job_to_another(cluster) -> None
     assert runs == [("aborted",), ("succeeded",)]
 
 
+def test_a_job_cancelled_after_its_worker_died_is_not_run_again(cluster) -> None:
+    a, b = cluster.clients
+    cluster.start_worker("w4")  # someone left to sweep
+    poses = a.post(
+        "/v1/candidates", json={"robot_id": "seed", "count": 30, "measure": "pose", "seed": 6}
+    ).json()["candidates"]
+    body = {
+        "robot_id": "seed",
+        "candidates": poses,
+        "count": 7,
+        "method": "greedy",
+        "order": {"time_limit_s": SLOW_JOB_S},
+    }
+    job_id = _submit(a, "/v1/selections", body)
+    name = cluster.worker_running(job_id)
+    cluster.workers[name].send_signal(signal.SIGKILL)
+    cluster.workers[name].wait(timeout=10)
+    b.delete(f"/v1/jobs/{job_id}")  # no live worker runs it: recorded when it is swept
+    (job,) = _wait_jobs(a, [job_id], timeout=60).values()
+    assert job["status"] == "cancelled", job
+    assert a.get(f"/v1/selections/{job_id}").status_code == 404
+    status = _sql(
+        cluster.url, "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s", job_id
+    )
+    assert status == [("failed",)]
+
+
 # ---------------------------------------------------------------- without PostgreSQL
 
 
