@@ -167,6 +167,7 @@ class Cluster:
 
 @pytest.fixture(scope="module")
 def cluster():
+    pytest.importorskip("procrastinate", reason="procrastinate not installed ('.[postgres]')")
     with postgres_cluster() as url:
         logs = Path(tempfile.mkdtemp(prefix="observa-distributed-"))
         running = Cluster(url, logs)
