@@ -197,6 +197,15 @@ def _wait_jobs(client: httpx.Client, ids: list[str], timeout: float) -> dict[str
     raise AssertionError(f"jobs not finished: {pending}")
 
 
+def _wait_task(url: str, job_id: str, status: str, timeout: float = 20.0) -> None:
+    """Wait until the procrastinate task of ``job_id`` has ``status``."""
+    query = "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s"
+    deadline = time.monotonic() + timeout
+    while (found := _sql(url, query, job_id)) != [(status,)]:
+        assert time.monotonic() < deadline, found
+        time.sleep(0.1)
+
+
 def _submit(client: httpx.Client, path: str, body: dict) -> str:
     r = client.post(path, json=body, headers=ASYNC)
     assert r.status_code == 202, r.text
@@ -224,10 +233,8 @@ def test_a_job_cancelled_on_one_api_stops_on_the_worker_running_it(cluster) -> N
     assert job["status"] == "cancelled", job
     # Stopped on the worker within about a second (3 s allowed on a loaded CI machine).
     assert time.monotonic() - t0 < 3.0
-    status = _sql(
-        cluster.url, "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s", job_id
-    )
-    assert status == [("aborted",)]
+    # procrastinate records its task's end just after the row says cancelled
+    _wait_task(cluster.url, job_id, "aborted")
     time.sleep(1.0)
     assert b.get(f"/v1/jobs/{job_id}").json()["status"] == "cancelled"
     assert a.get(f"/v1/selections/{job_id}").status_code == 404  # nothing stored
@@ -291,7 +298,13 @@ def test_fifty_jobs_two_apis_two_workers_one_killed_every_job_done_once(cluster)
     assert {job_id: job["status"] for job_id, job in jobs.items()} == dict.fromkeys(ids, "done")
     # The killed worker's job was run again (a retry) by the other worker, after the heartbeat
     # went stale, and is done.
-    # (procrastinate counts an attempt when a run ends, and when a stalled job is retried.)
+    # (procrastinate counts an attempt when a run ends, and when a stalled job is retried; it
+    # records a run's end just after the job's row says done.)
+    deadline = time.monotonic() + 20
+    active = "SELECT count(*) FROM procrastinate_jobs WHERE status IN ('todo', 'doing')"
+    while _sql(cluster.url, active) != [(0,)]:
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
     retried = _sql(cluster.url, "SELECT args->>'job_id' FROM procrastinate_jobs WHERE attempts > 1")
     assert retried == [(slow,)]
     assert time.monotonic() - killed_at >= STALLED_AFTER_S
@@ -336,12 +349,11 @@ def test_a_worker_stopped_with_sigterm_hands_its_job_to_another(cluster) -> None
     assert [r[0] for r in _sql(cluster.url, "SELECT id FROM selections WHERE id = %s", job_id)] == [
         job_id
     ]
-    runs = _sql(
-        cluster.url,
-        "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s ORDER BY id",
-        job_id,
-    )
-    assert runs == [("aborted",), ("succeeded",)]
+    query = "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s ORDER BY id"
+    deadline = time.monotonic() + 20
+    while (runs := _sql(cluster.url, query, job_id)) != [("aborted",), ("succeeded",)]:
+        assert time.monotonic() < deadline, runs
+        time.sleep(0.1)
 
 
 def test_a_job_cancelled_after_its_worker_died_is_not_run_again(cluster) -> None:
@@ -365,10 +377,7 @@ def test_a_job_cancelled_after_its_worker_died_is_not_run_again(cluster) -> None
     (job,) = _wait_jobs(a, [job_id], timeout=60).values()
     assert job["status"] == "cancelled", job
     assert a.get(f"/v1/selections/{job_id}").status_code == 404
-    status = _sql(
-        cluster.url, "SELECT status FROM procrastinate_jobs WHERE args->>'job_id' = %s", job_id
-    )
-    assert status == [("failed",)]
+    _wait_task(cluster.url, job_id, "failed")
 
 
 # ---------------------------------------------------------------- without PostgreSQL
