@@ -34,6 +34,7 @@ from procrastinate.schema import SchemaManager
 from sqlalchemy.engine import make_url
 from starlette.types import ASGIApp
 
+from app.access import Principal
 from app.job_store import JobStore
 from app.runner import in_thread
 from app.settings import Settings, SettingsError
@@ -148,9 +149,11 @@ class ProcrastinateQueue:
             except Exception:  # noqa: BLE001 - /readyz reports the store; keep reading
                 logger.warning("could not read the job queue's depth", exc_info=True)
 
-    async def submit(self, operation: str, request: dict[str, Any], key: str | None) -> str:
-        """Store a queued job and hand it to the workers; its id."""
-        job_id = await in_thread(self.jobs.create, operation, request, key)
+    async def submit(
+        self, operation: str, request: dict[str, Any], key: str | None, principal: Principal
+    ) -> str:
+        """Store a queued job of ``principal`` and hand it to the workers; its id."""
+        job_id = await in_thread(self.jobs.create, operation, request, key, principal)
         try:
             await defer(self.queue_app, job_id)
         except BaseException:

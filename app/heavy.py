@@ -20,7 +20,7 @@ from typing import Any
 import anyio
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.deps import key_accepted
+from app.deps import authorized
 from app.errors import EngineUnavailableError
 from app.jobs import JOB_SCOPE_KEY, JobQueue, job_request, operation_of
 from app.middleware import _settings
@@ -165,8 +165,11 @@ class HeavyRequestMiddleware:
             or scope.get("path") not in HEAVY_PATHS
             or JOB_SCOPE_KEY in scope
             or settings is None
-            or not key_accepted(settings, scope.get("headers", ()))
         ):
+            await self.app(scope, receive, send)
+            return
+        principal = await authorized(scope)
+        if principal is None:  # 401 or 403 from the application
             await self.app(scope, receive, send)
             return
         state = scope["app"].state
@@ -191,7 +194,7 @@ class HeavyRequestMiddleware:
             path = str(scope["path"])
             request = job_request("POST", path, _header(scope, b"content-type") or "", body)
             key = _header(scope, b"idempotency-key")
-            job_id = await queue.submit(operation_of(path), request, key)
+            job_id = await queue.submit(operation_of(path), request, key, principal)
             location = f"/v1/jobs/{job_id}"
             await send_json(
                 send,

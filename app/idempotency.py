@@ -2,9 +2,10 @@
 retries a POST after a lost answer gets the stored answer of the first attempt (the same id;
 no second calibration or selection), with ``Idempotent-Replayed: true``.
 
-The key is scoped by path and bound to a fingerprint (SHA-256 of the content type and body):
-the same key with a different request is refused with **422** (the draft's choice for a reused
-key), and a retry while the first attempt is still being answered gets **409** with
+The key is scoped by workspace (app.access: the same key sent by two workspaces names two
+independent requests) and by path, and bound to a fingerprint (SHA-256 of the content type and
+body): the same key with a different request is refused with **422** (the draft's choice for a
+reused key), and a retry while the first attempt is still being answered gets **409** with
 ``Retry-After``. Answers below 500 are stored (deterministic outcomes, 4xx included); after a
 5xx, a 503 or a cancelled request, the key is released so that a retry runs again.
 """
@@ -16,7 +17,7 @@ import hashlib
 import anyio
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.deps import key_accepted
+from app.deps import authorized
 from app.heavy import read_body, send_json
 from app.job_store import JobStore
 from app.jobs import JOB_SCOPE_KEY
@@ -28,6 +29,13 @@ HEADER = b"idempotency-key"
 MAX_KEY_LENGTH = 200
 #: Response headers never replayed (they belong to each answer).
 _FRESH_HEADERS = frozenset({b"x-request-id", b"date", b"server", b"content-length"})
+
+
+def scoped_key(workspace: str, path: str, key: str) -> str:
+    """The stored form of a client's ``key``: per workspace (the same key sent by two
+    workspaces names two requests) and per path. Workspace names hold no space and paths start
+    with ``/``, so two different triples never give the same string."""
+    return f"{workspace} {path} {key}"
 
 
 def _problem(field: str, msg: str) -> dict:
@@ -45,7 +53,8 @@ class IdempotencyMiddleware:
         key = None
         if scope["type"] == "http" and scope.get("method") == "POST" and JOB_SCOPE_KEY not in scope:
             key = next((v for k, v in scope.get("headers", ()) if k == HEADER), None)
-        if key is None or settings is None or not key_accepted(settings, scope.get("headers", ())):
+        principal = None if key is None or settings is None else await authorized(scope)
+        if key is None or principal is None:  # no key, or a 401 or 403 from the application
             await self.app(scope, receive, send)
             return
         text = key.decode("latin-1")
@@ -62,8 +71,8 @@ class IdempotencyMiddleware:
         media = next((v for k, v in scope.get("headers", ()) if k == b"content-type"), b"")
         fingerprint = hashlib.sha256(media + b"\n" + body).hexdigest()
         jobs = JobStore(scope["app"].state.store)
-        stored_key = f"{scope['path']} {text}"
-        outcome, row = await in_thread(jobs.begin_key, stored_key, fingerprint)
+        stored_key = scoped_key(principal.workspace, str(scope["path"]), text)
+        outcome, row = await in_thread(jobs.begin_key, stored_key, fingerprint, principal.workspace)
         if outcome == "mismatch":
             msg = "this Idempotency-Key was used with a different request; use a new key"
             await send_json(send, 422, _problem("Idempotency-Key", msg))

@@ -45,10 +45,9 @@ ABORT_POLL_S = 1.0
 class WorkerRuntime:
     """What :func:`app.jobs.execute` needs to run a job in this worker process."""
 
-    def __init__(self, app: ASGIApp, jobs: JobStore, api_key: str | None) -> None:
+    def __init__(self, app: ASGIApp, jobs: JobStore) -> None:
         self.app = app
         self.jobs = jobs
-        self.api_key = api_key
         self.draining = False
         self.queue_app: Any = None
 
@@ -116,7 +115,7 @@ async def serve_worker(settings: Settings, name: str) -> None:
     app = create_app(settings)
     async with app.router.lifespan_context(app):
         queue = app.state.jobs
-        runtime = WorkerRuntime(app, queue.jobs, settings.api_key)
+        runtime = WorkerRuntime(app, queue.jobs)
         runtime.queue_app = queue.queue_app
         worker = asyncio.ensure_future(
             queue.queue_app.run_worker_async(
