@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import uuid
+from contextvars import ContextVar
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -189,6 +190,10 @@ def add_missing_columns(engine: Engine) -> list[str]:
     return changed
 
 
+#: PostgreSQL advisory lock key held while a process creates the store's tables.
+DDL_LOCK = 0x0B5E_DB
+
+
 class ConflictError(ValueError):
     """An id is already taken."""
 
@@ -196,6 +201,16 @@ class ConflictError(ValueError):
 def new_id() -> str:
     """A fresh random id (32 hex digits)."""
     return uuid.uuid4().hex
+
+
+#: The id a request replayed as a job gives the resource it creates (the job's id; app.jobs).
+RESULT_ID: ContextVar[str | None] = ContextVar("observa_result_id", default=None)
+
+
+def result_id() -> str:
+    """The id of a selection or calibration being created: the job's id when run as a job (so
+    a job run twice, after its worker died, stores one resource), else a fresh one."""
+    return RESULT_ID.get() or new_id()
 
 
 def _now() -> datetime:
@@ -234,9 +249,13 @@ class Store:
 
     @classmethod
     def open(cls, url: str) -> Store:
-        """Connect to ``url``, create missing tables and add missing columns."""
+        """Connect to ``url``, create missing tables and add missing columns (on PostgreSQL
+        under an advisory lock: replicas starting together never race to create one table)."""
         engine = make_engine(url)
-        Base.metadata.create_all(engine)
+        with engine.begin() as connection:
+            if engine.dialect.name == "postgresql":
+                connection.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": DDL_LOCK})
+            Base.metadata.create_all(connection)
         add_missing_columns(engine)
         return cls(engine)
 
@@ -328,7 +347,8 @@ class Store:
     def put_result(
         self, kind: str, result_id: str, request: dict[str, Any], result: dict[str, Any]
     ) -> None:
-        """Store a ``"selection"`` or ``"calibration"`` with its request; commits."""
+        """Store a ``"selection"`` or ``"calibration"`` with its request; commits. An id stored
+        already keeps its first result (a job run again after its worker died stores once)."""
         table = _RESULT_TABLES[kind]
         with self._session() as session:
             row = table(
@@ -339,7 +359,12 @@ class Store:
                 workspace=self._writer(),
             )
             session.add(row)
-            session.commit()
+            try:
+                session.commit()
+            except IntegrityError:
+                session.rollback()
+                if session.get(table, result_id) is None:
+                    raise
 
     def _own_row(self, kind: str, result_id: str) -> SelectionRow | CalibrationRow | None:
         """The row of a selection or calibration of this workspace (None for another's): every

@@ -70,6 +70,17 @@ are visible to all. `OBSERVA_API_KEY` is an admin key of the workspace `default`
 """
 
 
+#: Multiple of the longest request after which a pending idempotency key is forgotten at start
+#: by a replica (OBSERVA_QUEUE=procrastinate).
+PENDING_KEY_FACTOR = 2.0
+
+
+def longest_request_s(settings: Settings) -> float:
+    """Seconds a request may hold an idempotency key at most: its body's arrival, the engine's
+    time limit (a selection's ordering has as long again), and the shutdown grace."""
+    return settings.body_timeout_s + 2 * settings.max_time_limit_s + settings.shutdown_grace_s
+
+
 def seed_store(store: Store) -> None:
     """Store the built-in example robots (nominal models) under their names, if absent."""
     from core.robot import example_names, load_example
@@ -168,19 +179,33 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         active = settings if settings is not None else get_settings()
+        if active.queue == "procrastinate":  # jobs on `observa worker` processes
+            from app.distributed import check_settings
+
+            check_settings(active)  # a clear error before anything starts
         store = await in_thread(Store.open, active.database_url)
         await in_thread(seed_store, store)
         app.state.settings = active
         app.state.store = store
         job_store = JobStore(store)
-        await in_thread(job_store.forget_pending_keys)
+        # Other replicas may be answering keys of their own: only keys older than any request.
+        pending_s = None
+        if active.queue != "local":
+            pending_s = PENDING_KEY_FACTOR * longest_request_s(active)
+        await in_thread(job_store.forget_pending_keys, pending_s)
         runner = EngineRunner(
             active.engine_workers, app.state.metrics, processes=active.engine_processes
         )
         runner.start()
         app.state.runner = runner
         app.state.admission.gate = HeavyLane(active.engine_workers)
-        queue = JobQueue(app, job_store, runner, active.engine_workers)
+        queue: Any
+        if active.queue == "procrastinate":
+            from app.distributed import ProcrastinateQueue
+
+            queue = ProcrastinateQueue(app, job_store, active)
+        else:
+            queue = JobQueue(app, job_store, runner, active.engine_workers)
         app.state.jobs = queue
         await queue.start()
         stopping: list[asyncio.Future[None]] = []

@@ -21,7 +21,7 @@ from app.cell import (
     rejected_out,
 )
 from app.convert import check_count, core_noise, parameter_names, pose_arrays
-from app.db import new_id
+from app.db import result_id
 from app.deps import RunnerDep, SettingsDep, StoreDep, resolve_robot
 from app.errors import InputError, NotFoundError, at
 from app.limits import checked_poses
@@ -143,7 +143,7 @@ async def create_selection(
                 progress=engine_progress_callback(),
             )
         base = task_space_body(result_i, sub_ids, keep_i)
-        base |= {"id": new_id(), "created_at": created_at}
+        base |= {"id": result_id(), "created_at": created_at}
         chosen = [int(keep[i]) for i in base["selected_index"]]
     else:
         assert body.count is not None  # the request validator requires it for D, E and A
@@ -167,7 +167,7 @@ async def create_selection(
                 progress=engine_progress_callback(),
             )
         base = SelectionResponse.from_result(
-            result, sub_ids, id=new_id(), created_at=created_at
+            result, sub_ids, id=result_id(), created_at=created_at
         ).model_dump(mode="json")
         chosen = [int(keep[i]) for i in result.selected]
     # Always answer the poses in measuring order (issue 10): the request's order options, or
