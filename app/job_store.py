@@ -140,8 +140,10 @@ class JobStore:
         result: dict[str, Any] | None = None,
         result_url: str | None = None,
         error: dict[str, Any] | None = None,
+        progress: dict[str, Any] | None = None,
     ) -> None:
-        """Record the outcome of a job that has not already ended."""
+        """Record the outcome of a job that has not already ended; ``progress``, the job's
+        newest report (reports are written at most every 0.5 s), is kept on it."""
         fraction = 1.0 if status == "done" else None
         with self._sessions() as session:
             row = session.get(JobRow, job_id)
@@ -151,7 +153,12 @@ class JobStore:
             row.result = result
             row.result_url = result_url
             row.error = error
-            row.progress = {**(row.progress or {}), "phase": status, "fraction": fraction}
+            row.progress = {
+                **(row.progress or {}),
+                **(progress or {}),
+                "phase": status,
+                "fraction": fraction,
+            }
             row.finished_at = _now()
             session.commit()
 

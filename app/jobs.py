@@ -256,9 +256,11 @@ async def execute(queue: Executor, job_id: str) -> None:
             return
     last_write = 0.0
     writing: asyncio.Future[None] | None = None
+    latest: dict[str, Any] = {}  # the newest report, written or not: the job ends with it
 
     def report(**progress: Any) -> None:
-        nonlocal last_write, writing
+        nonlocal last_write, writing, latest
+        latest = progress
         now = time.monotonic()
         if now - last_write < PROGRESS_WRITE_PERIOD_S or (writing and not writing.done()):
             return
@@ -291,7 +293,7 @@ async def execute(queue: Executor, job_id: str) -> None:
     if 200 <= status < 300:
         result_id = parsed.get("id") if isinstance(parsed, dict) else None
         url = _result_url(request, operation, result_id)
-        await in_thread(jobs.finish, job_id, "done", result=parsed, result_url=url)
+        await in_thread(jobs.finish, job_id, "done", result=parsed, result_url=url, progress=latest)
     elif status == 503 and queue.draining:
         await in_thread(jobs.requeue, job_id)  # refused by a stopping server: resume later
     else:

@@ -67,7 +67,9 @@ def test_a_running_selection_job_shows_best_and_bound_then_done(make_client, pro
     final = job["progress"]
     assert final["phase"] == "done" and final["fraction"] == 1.0
     result = job["result"]
-    assert final["best"] <= result["logdet"] + 1e-9 <= final["bound"] + 2e-9
+    # the job ends with the engine's last report (not the last one written): the answer's value
+    assert final["best"] == pytest.approx(result["logdet"], rel=1e-9, abs=1e-9)
+    assert result["logdet"] <= final["bound"] + 2e-9
     assert result["bound"]["logdet_upper"] <= bests[0] + 1e6  # sane units (ln det, not O1)
 
 
