@@ -28,9 +28,25 @@ def _serve(args: argparse.Namespace) -> int:
     import uvicorn
 
     from app.serve import header_timeout_protocol
-    from app.settings import Settings
+    from app.settings import Settings, SettingsError
 
-    settings = Settings.from_env()
+    try:
+        settings = Settings.from_env()
+        if settings.queue == "procrastinate":
+            # the check the app makes at start, said in one line before uvicorn starts
+            from app.distributed import libpq_url
+
+            libpq_url(settings.database_url)
+    except SettingsError as exc:
+        print(f"observa serve: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(
+            f"observa serve: OBSERVA_QUEUE=procrastinate needs the postgres extra"
+            f" (pip install '.[postgres]'): {exc}",
+            file=sys.stderr,
+        )
+        return 2
     uvicorn.run(
         "app.main:app",
         host=args.host,

@@ -20,6 +20,22 @@ def test_serve_passes_host_and_port_to_uvicorn(monkeypatch) -> None:
     assert (seen["host"], seen["port"], seen["reload"]) == ("127.0.0.1", 8123, False)
 
 
+def test_serve_with_the_distributed_queue_on_sqlite_is_one_line(monkeypatch, capsys) -> None:
+    """OBSERVA_QUEUE=procrastinate needs PostgreSQL: said in one line, exit 2, no server."""
+    import uvicorn
+
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: pytest.fail("uvicorn started"))
+    monkeypatch.setenv("OBSERVA_QUEUE", "procrastinate")
+    monkeypatch.setenv("OBSERVA_DATABASE_URL", "sqlite:///observa.db")
+    assert cli.main(["serve"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("observa serve: ")
+    assert "OBSERVA_DATABASE_URL" in err[0] and "postgresql" in err[0]
+    monkeypatch.setenv("OBSERVA_QUEUE", "bogus")
+    assert cli.main(["serve"]) == 2
+    assert "OBSERVA_QUEUE" in capsys.readouterr().err
+
+
 def test_unknown_serve_option_is_an_error() -> None:
     with pytest.raises(SystemExit):
         cli.main(["serve", "--bogus"])
