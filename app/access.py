@@ -32,7 +32,7 @@ from typing import Any, Literal, cast, get_args
 
 from sqlalchemy import CursorResult, select, update
 
-from app.db import DEFAULT_WORKSPACE, ApiKeyRow, Store
+from app.db import DEFAULT_WORKSPACE, ApiKeyRow, Store, iso_utc
 
 KeyScope = Literal["read", "write", "admin"]
 #: The scopes, weakest first: a key may do what its scope and every weaker one may.
@@ -107,22 +107,14 @@ def check_workspace(workspace: str) -> str:
     return workspace
 
 
-def _iso(moment: datetime | None) -> str | None:
-    if moment is None:
-        return None
-    if moment.tzinfo is None:  # SQLite drops the zone; values are stored in UTC
-        moment = moment.replace(tzinfo=UTC)
-    return moment.isoformat()
-
-
 def _key_out(row: ApiKeyRow) -> dict[str, Any]:
     return {
         "id": row.id,
         "workspace": row.workspace,
         "scope": row.scope,
         "name": row.name,
-        "created_at": _iso(row.created_at),
-        "revoked_at": _iso(row.revoked_at),
+        "created_at": iso_utc(row.created_at),
+        "revoked_at": iso_utc(row.revoked_at),
     }
 
 

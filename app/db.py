@@ -394,7 +394,7 @@ class Store:
                 .offset(offset)
                 .limit(limit)
             )
-            return [{"id": i, "created_at": _iso(t)} for i, t in rows]
+            return [{"id": i, "created_at": iso_utc(t)} for i, t in rows]
 
 
 _RESULT_TABLES: dict[str, type[SelectionRow] | type[CalibrationRow]] = {
@@ -403,7 +403,10 @@ _RESULT_TABLES: dict[str, type[SelectionRow] | type[CalibrationRow]] = {
 }
 
 
-def _iso(moment: datetime) -> str:
+def iso_utc(moment: datetime | None) -> str | None:
+    """A stored moment as ISO 8601 in UTC (None stays None)."""
+    if moment is None:
+        return None
     if moment.tzinfo is None:  # SQLite drops the zone; values are stored in UTC
         moment = moment.replace(tzinfo=UTC)
     return moment.isoformat()
@@ -413,6 +416,6 @@ def _robot_out(row: RobotRow) -> dict[str, Any]:
     return {
         "id": row.id,
         "source": row.source,
-        "created_at": _iso(row.created_at),
+        "created_at": iso_utc(row.created_at),
         "robot": dict(row.body),
     }

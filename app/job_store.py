@@ -14,7 +14,7 @@ from sqlalchemy import delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 
 from app.access import KeyScope, Principal
-from app.db import IdempotencyRow, JobRow, Store, new_id
+from app.db import IdempotencyRow, JobRow, Store, iso_utc, new_id
 
 JobStatus = Literal["queued", "running", "done", "failed", "cancelled"]
 #: Statuses after which a job never changes again.
@@ -23,14 +23,6 @@ FINAL_STATUSES = frozenset({"done", "failed", "cancelled"})
 
 def _now() -> datetime:
     return datetime.now(UTC)
-
-
-def _iso(moment: datetime | None) -> str | None:
-    if moment is None:
-        return None
-    if moment.tzinfo is None:  # SQLite drops the zone; values are stored in UTC
-        moment = moment.replace(tzinfo=UTC)
-    return moment.isoformat()
 
 
 def job_out(row: JobRow) -> dict[str, Any]:
@@ -43,9 +35,9 @@ def job_out(row: JobRow) -> dict[str, Any]:
         "result": row.result,
         "result_url": row.result_url,
         "error": row.error,
-        "created_at": _iso(row.created_at),
-        "started_at": _iso(row.started_at),
-        "finished_at": _iso(row.finished_at),
+        "created_at": iso_utc(row.created_at),
+        "started_at": iso_utc(row.started_at),
+        "finished_at": iso_utc(row.finished_at),
     }
 
 
